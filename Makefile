@@ -1,0 +1,40 @@
+# CPU machines get the local CPU wheel; GPU users override, e.g.
+#   make install TORCH_SPEC="torch==2.13.0 --index-url https://download.pytorch.org/whl/cu128"
+TORCH_SPEC ?= torch==2.13.0
+WAYMO_SPEC ?= waymo-open-dataset-tf-2-12-0==1.6.7
+PYTHON ?= python3
+VENV ?= .venv
+BIN := $(VENV)/bin
+STAMP := $(VENV)/.installed
+export WANDB_MODE ?= offline
+
+.PHONY: install test train lint bench clean
+
+$(STAMP): pyproject.toml Makefile
+	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
+	$(BIN)/pip install -q --upgrade pip
+	$(BIN)/pip install -q $(TORCH_SPEC)
+	$(BIN)/python -c "import torch; print(torch.__version__)" > $(VENV)/.torch_version
+	$(BIN)/pip install -q -e ".[av2,womd,dev]"
+	$(BIN)/pip install -q --no-deps $(WAYMO_SPEC)
+	@# a dependency asking for another torch would have replaced ours: refuse that silently-huge change
+	$(BIN)/python -c "import torch,sys; want=open('$(VENV)/.torch_version').read().strip(); \
+	  sys.exit(0 if torch.__version__==want else 'torch was replaced: %s -> %s' % (want, torch.__version__))"
+	touch $(STAMP)
+
+install: $(STAMP)
+
+test: install
+	$(BIN)/python -m pytest -q -n 2 --dist loadfile tests
+
+train: install
+	$(BIN)/python train.py
+
+lint: install
+	$(BIN)/ruff check unitraj_awta data_prep tests benchmarks train.py evaluate.py
+
+bench: install
+	$(BIN)/python -m benchmarks.run_all
+
+clean:
+	rm -rf $(VENV) outputs multirun
