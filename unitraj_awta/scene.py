@@ -114,6 +114,7 @@ class Scene:
         signal_states: [T, S] int8 `SignalState` (optional).
         signal_points: [S, 3] float32 stop points (optional).
         objects_of_interest: [A] bool (optional, WOMD).
+        mode_label: [A] int (optional, synthetic): the branch each track took, 0 = most likely.
         meta: free-form str -> str/float metadata (city, map id, ...).
     """
 
@@ -139,6 +140,7 @@ class Scene:
     signal_states: np.ndarray | None = None
     signal_points: np.ndarray | None = None
     objects_of_interest: np.ndarray | None = None
+    mode_label: np.ndarray | None = None
     meta: dict = field(default_factory=dict)
 
     @property
@@ -175,8 +177,10 @@ class Scene:
             got = getattr(self, name).shape
             if got != shape:
                 raise SceneError(f"{where}: {name} must have shape {shape}, got {got}")
-        if self.objects_of_interest is not None and self.objects_of_interest.shape != (A,):
-            raise SceneError(f"{where}: objects_of_interest must have shape {(A,)}")
+        for name in ("objects_of_interest", "mode_label"):
+            arr = getattr(self, name)
+            if arr is not None and arr.shape != (A,):
+                raise SceneError(f"{where}: {name} must have shape {(A,)}, got {arr.shape}")
         if not 0 <= self.current_index < max(T, 1):
             raise SceneError(f"{where}: current_index {self.current_index} outside [0, {T})")
         if self.valid.dtype != np.bool_:

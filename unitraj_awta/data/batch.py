@@ -92,3 +92,43 @@ class Batch:
             v = getattr(self, f.name)
             out[f.name] = v.pin_memory() if isinstance(v, Tensor) else v
         return Batch(**out)
+
+
+def random_batch(batch_size: int = 4, num_agents: int = 8, num_polylines: int = 16, num_points: int = 20,
+                 past_len: int = 21, future_len: int = 60, map_feat_dim: int = 29,
+                 seed: int = 0, device: str | torch.device = "cpu") -> Batch:
+    """A `Batch` of random values with realistic masks, for tests and benchmarks of models and losses.
+
+    Some agents / polylines / points / future steps are masked out; agent 0 is always valid at the
+    current frame; padded entries are zero.
+    """
+    g = torch.Generator().manual_seed(seed)
+    B, N, M, P, Tp, T = batch_size, num_agents, num_polylines, num_points, past_len, future_len
+    agent_mask = torch.rand(B, N, Tp, generator=g) > 0.15
+    agent_mask[:, 0, -1] = True
+    n_valid = torch.randint(1, N + 1, (B,), generator=g)
+    agent_mask &= (torch.arange(N)[None, :] < n_valid[:, None])[:, :, None]
+    agent_mask[:, 0] = True
+    agent_feats = torch.randn(B, N, Tp, 18 + Tp, generator=g) * agent_mask[..., None]
+    agent_type = torch.randint(1, 4, (B, N), generator=g) * agent_mask.any(-1)
+    map_mask = torch.rand(B, M, P, generator=g) > 0.2
+    m_valid = torch.randint(1, M + 1, (B,), generator=g)
+    map_mask &= (torch.arange(M)[None, :] < m_valid[:, None])[:, :, None]
+    map_mask[:, 0, 0] = True
+    map_feats = torch.randn(B, M, P, map_feat_dim, generator=g) * 10 * map_mask[..., None]
+    target_mask = torch.rand(B, T, generator=g) > 0.1
+    target_mask[:, 0] = True
+    target = torch.cumsum(torch.randn(B, T, 4, generator=g), dim=1) * target_mask[..., None]
+    final_idx = T - 1 - torch.argmax(target_mask.flip(-1).int(), dim=-1)
+    agent_future_mask = (torch.rand(B, N, T, generator=g) > 0.2) & agent_mask.any(-1)[..., None]
+    agent_future = torch.cumsum(torch.randn(B, N, T, 4, generator=g), dim=2) * agent_future_mask[..., None]
+    batch = Batch(
+        agent_feats=agent_feats, agent_mask=agent_mask, agent_type=agent_type.long(),
+        map_feats=map_feats, map_mask=map_mask, target=target, target_mask=target_mask,
+        target_final_idx=final_idx.long(), agent_future=agent_future, agent_future_mask=agent_future_mask,
+        object_type=torch.ones(B, dtype=torch.long), trajectory_type=torch.zeros(B, dtype=torch.long),
+        kalman_difficulty=torch.zeros(B), mode_label=torch.full((B,), -1, dtype=torch.long),
+        origin=torch.zeros(B, 3, dtype=torch.float64), sample_index=torch.arange(B),
+        scenario_id=[f"s{i}" for i in range(B)], track_id=["0"] * B,
+    )
+    return batch.to(device)

@@ -1,0 +1,86 @@
+"""`python -m data_prep <source> ...`: raw scenes -> one agent-centric cache (see README)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+from data_prep.presets import PRESETS, sample_config_from_args
+
+
+def _add_common(p: argparse.ArgumentParser, needs_input: bool) -> None:
+    if needs_input:
+        p.add_argument("--input", required=True, help="raw data (file, directory or glob)")
+    p.add_argument("--output", required=True, help="cache directory to write (resumes if it exists)")
+    p.add_argument("--workers", type=int, default=1, help="worker processes")
+    p.add_argument("--limit", type=int, default=None, help="read at most this many scenes / records")
+    p.add_argument("--preset", choices=sorted(PRESETS), default="wayformer",
+                   help="sample sizes: wayformer (32 agents x 384 x 30) or mtr (64 x 768 x 20)")
+    p.add_argument("--current-frame", type=int, default=None,
+                   help="current frame index in the raw frames (default 20 = UniTraj's window for real data; "
+                   "pass the official one, e.g. 49 for AV2 or 10 for WOMD, for challenge submissions)")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="override any sample-config key, e.g. --set max_agents=16")
+    p.add_argument("--no-progress", action="store_true")
+
+
+def build_source(args: argparse.Namespace):
+    if args.source == "synthetic":
+        from data_prep.synthetic import SyntheticSource
+
+        return SyntheticSource(args.num_scenes, seed=args.seed, dense=args.dense)
+    if args.source == "av2":
+        from data_prep.av2 import Av2Source
+
+        return Av2Source(args.input)
+    if args.source == "womd":
+        from data_prep.womd import WomdSource
+
+        return WomdSource(args.input)
+    if args.source == "scenarionet":
+        from data_prep.scenarionet import ScenarioNetSource
+
+        return ScenarioNetSource(args.input)
+    raise SystemExit(f"unknown source {args.source!r}")
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else argv
+    if argv and argv[0] == "intention-points":
+        from data_prep.intention_points import main as ip_main
+
+        return ip_main(argv[1:])
+    parser = argparse.ArgumentParser(prog="python -m data_prep", description=__doc__)
+    sub = parser.add_subparsers(dest="source", required=True)
+    syn = sub.add_parser("synthetic", help="generated multimodal intersection scenes")
+    _add_common(syn, needs_input=False)
+    syn.add_argument("--num-scenes", type=int, required=True)
+    syn.add_argument("--seed", type=int, default=0)
+    syn.add_argument("--dense", action="store_true", help="realistic-size scenes (~80 tracks, ~300 polylines)")
+    for name, what in (("av2", "Argoverse 2 motion forecasting split directory"),
+                       ("womd", "WOMD TFRecord file, directory or glob"),
+                       ("scenarionet", "ScenarioNet database directory")):
+        _add_common(sub.add_parser(name, help=what), needs_input=True)
+    sub.add_parser("intention-points", help="k-means intention points from a cache (see --help)")
+    args = parser.parse_args(argv)
+
+    from data_prep.pipeline import run_pipeline
+    from unitraj_awta.data.cache import CacheError
+
+    try:
+        cfg = sample_config_from_args(args)
+        source = build_source(args)
+        manifest = run_pipeline(source, args.output, cfg, workers=args.workers, limit=args.limit,
+                                progress=not args.no_progress,
+                                source_args={k: v for k, v in vars(args).items()
+                                             if k in ("input", "num_scenes", "seed", "dense", "preset")})
+    except (FileNotFoundError, NotADirectoryError, ValueError, CacheError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    print(json.dumps({"output": args.output, **manifest["counts"]}, indent=2))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

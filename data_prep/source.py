@@ -1,0 +1,48 @@
+"""The interface between a raw-format reader and the preprocessing pipeline.
+
+A reader lists *work items* (independently readable units: a scenario directory, a record of a
+TFRecord file, a ScenarioNet pickle) and turns one item into scenes. Bad input never raises out of
+`read`: it yields a `Failure` naming the file, the record and the reason, so the pipeline can count
+it and go on.
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from collections.abc import Iterator
+from dataclasses import asdict, dataclass
+
+from unitraj_awta.scene import Scene
+
+
+@dataclass(frozen=True)
+class Failure:
+    """One record that could not be turned into a scene (or a scene that yielded no usable sample)."""
+
+    file: str
+    record: str
+    reason: str
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+class SceneSource(ABC):
+    """A raw dataset as an ordered list of work items.
+
+    `work_items()` must be deterministic (sorted) so shards are reproducible and resumable.
+    Items are plain strings (picklable, JSON-able) such as a path or "path#record".
+    """
+
+    name: str = "source"
+    #: work items per output shard (a shard is the unit of parallelism and of resume)
+    items_per_shard: int = 64
+
+    @abstractmethod
+    def work_items(self) -> list[str]:
+        """All work items, sorted. Raise `FileNotFoundError`/`ValueError` if the input is unusable
+        (missing or empty directory): that is a run that cannot start, not a skipped record."""
+
+    @abstractmethod
+    def read(self, item: str) -> Iterator[Scene | Failure]:
+        """Scenes of one item, in a fixed order; `Failure` for each bad record (never raise)."""

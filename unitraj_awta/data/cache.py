@@ -1,0 +1,215 @@
+"""The sample cache: sharded, memory-mapped numpy arrays with a JSON manifest. No pickle.
+
+Layout of a cache directory:
+    manifest.json             schema version, sample config, source, counts, failures, shard list
+    shard_00000/              one directory of `.npy` files per shard (ragged data as flat arrays
+      report.json             + offsets, so only what is valid is stored); report.json marks it finished
+    ...
+
+A shard is written under a temporary name and renamed when complete, so a killed job never leaves a
+half-written shard behind; a rerun keeps finished shards and redoes the rest.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+from bisect import bisect_right
+from pathlib import Path
+
+import numpy as np
+
+from unitraj_awta.data.samples import Sample, SampleConfig
+
+SCHEMA_VERSION = 1
+MANIFEST = "manifest.json"
+SHARD_REPORT = "report.json"
+
+# per-sample fixed-size fields, stored with a leading [S] dimension
+_FIXED = ("origin", "object_type", "trajectory_type", "kalman_difficulty", "mode_label",
+          "target", "target_mask", "target_final_idx", "scenario_id", "track_id")
+# per-agent ragged fields, indexed by agent_offsets
+_AGENT = ("agent_states", "agent_valid", "agent_type", "agent_is_sdc", "agent_future", "agent_future_valid")
+
+
+class CacheError(ValueError):
+    """A cache that cannot be used as asked (missing, corrupt, or built with another config)."""
+
+
+def shard_name(index: int) -> str:
+    return f"shard_{index:05d}"
+
+
+def write_json_atomic(path: Path, obj: dict) -> None:
+    tmp = path.with_name(path.name + f".tmp-{os.getpid()}")
+    with open(tmp, "w") as f:
+        json.dump(obj, f, indent=2, sort_keys=True)
+        f.flush()
+        os.fsync(f.fileno())
+    os.replace(tmp, path)
+
+
+def _pack(samples: list[Sample], cfg: SampleConfig) -> dict[str, np.ndarray]:
+    """Stack a list of samples into the shard's flat arrays."""
+    S, Tp, T = len(samples), cfg.past_len, cfg.future_len
+    arrays: dict[str, np.ndarray] = {}
+    arrays["origin"] = np.array([s.origin for s in samples], np.float64).reshape(S, 3)
+    arrays["object_type"] = np.array([s.object_type for s in samples], np.int8)
+    arrays["trajectory_type"] = np.array([s.trajectory_type for s in samples], np.int8)
+    arrays["kalman_difficulty"] = np.array([s.kalman_difficulty for s in samples], np.float32)
+    arrays["mode_label"] = np.array([s.mode_label for s in samples], np.int16)
+    arrays["target"] = np.array([s.target for s in samples], np.float32).reshape(S, T, 4)
+    arrays["target_mask"] = np.array([s.target_mask for s in samples], bool).reshape(S, T)
+    arrays["target_final_idx"] = np.array(
+        [int(np.flatnonzero(s.target_mask)[-1]) for s in samples], np.int64)
+    arrays["scenario_id"] = np.array([s.scenario_id for s in samples], dtype=np.str_)
+    arrays["track_id"] = np.array([s.track_id for s in samples], dtype=np.str_)
+    counts = [s.agent_states.shape[0] for s in samples]
+    arrays["agent_offsets"] = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
+    empty = {"agent_states": (0, Tp, 9), "agent_valid": (0, Tp), "agent_type": (0,), "agent_is_sdc": (0,),
+             "agent_future": (0, T, 4), "agent_future_valid": (0, T)}
+    dtypes = {"agent_states": np.float32, "agent_valid": bool, "agent_type": np.int8, "agent_is_sdc": bool,
+              "agent_future": np.float32, "agent_future_valid": bool}
+    for name in _AGENT:
+        parts = [getattr(s, name) for s in samples]
+        arrays[name] = (np.concatenate(parts).astype(dtypes[name]) if parts
+                        else np.zeros(empty[name], dtypes[name]))
+    seg_counts = [s.map_types.shape[0] for s in samples]
+    arrays["poly_offsets"] = np.concatenate([[0], np.cumsum(seg_counts)]).astype(np.int64)
+    point_counts = np.concatenate([np.diff(s.map_offsets) for s in samples]) if samples else np.zeros(0)
+    arrays["point_offsets"] = np.concatenate([[0], np.cumsum(point_counts)]).astype(np.int64)
+    arrays["map_points"] = (np.concatenate([s.map_points for s in samples]).astype(np.float32)
+                            if samples else np.zeros((0, 3), np.float32))
+    arrays["map_types"] = (np.concatenate([s.map_types for s in samples]).astype(np.int8)
+                           if samples else np.zeros(0, np.int8))
+    return arrays
+
+
+def write_shard(out_dir: Path, index: int, samples: list[Sample], cfg: SampleConfig, report: dict) -> Path:
+    """Write one shard atomically: a temporary directory renamed to `shard_XXXXX` when complete."""
+    out_dir = Path(out_dir)
+    final = out_dir / shard_name(index)
+    tmp = out_dir / f"{shard_name(index)}.tmp-{os.getpid()}"
+    if tmp.exists():
+        shutil.rmtree(tmp)
+    tmp.mkdir(parents=True)
+    for name, arr in _pack(samples, cfg).items():
+        np.save(tmp / f"{name}.npy", arr, allow_pickle=False)
+    report = dict(report, samples_written=len(samples))
+    with open(tmp / SHARD_REPORT, "w") as f:
+        json.dump(report, f, indent=2, sort_keys=True)
+    if final.exists():  # an unfinished leftover (no report): replace it
+        shutil.rmtree(final)
+    os.rename(tmp, final)
+    return final
+
+
+def read_shard_report(out_dir: Path, index: int) -> dict | None:
+    """The report of a finished shard, or None if the shard is missing or unfinished."""
+    path = Path(out_dir) / shard_name(index) / SHARD_REPORT
+    if not path.is_file():
+        return None
+    with open(path) as f:
+        return json.load(f)
+
+
+def config_mismatch(expected: dict, found: dict) -> str | None:
+    """Name the first differing key of two sample configs (None when equal)."""
+    for key in sorted(set(expected) | set(found)):
+        if key not in found:
+            return f"key {key!r} missing from the cache's config (expected {expected[key]!r})"
+        if key not in expected:
+            return f"key {key!r} = {found[key]!r} in the cache is unknown to this config"
+        if expected[key] != found[key]:
+            return f"key {key!r}: cache has {found[key]!r}, config asks for {expected[key]!r}"
+    return None
+
+
+class _Shard:
+    def __init__(self, path: Path):
+        self.path = path
+        self.arrays = {p.stem: np.load(p, mmap_mode="r", allow_pickle=False) for p in path.glob("*.npy")}
+        self.size = int(self.arrays["target"].shape[0])
+
+
+class CacheReader:
+    """Random access to the samples of a cache directory.
+
+    Args:
+        root: the cache directory (with `manifest.json`).
+        expected_config: if given, the sample config the caller needs; a cache built with another
+            one, or with another schema version, is refused with an error naming the differing key.
+    """
+
+    def __init__(self, root: str | os.PathLike, expected_config: SampleConfig | dict | None = None):
+        self.root = Path(root)
+        manifest_path = self.root / MANIFEST
+        if not manifest_path.is_file():
+            raise CacheError(f"{self.root}: no {MANIFEST}; build the cache with `python -m data_prep ...`")
+        with open(manifest_path) as f:
+            self.manifest = json.load(f)
+        version = self.manifest.get("schema_version")
+        if version != SCHEMA_VERSION:
+            raise CacheError(f"{manifest_path}: key 'schema_version': cache has {version!r}, "
+                             f"this code reads {SCHEMA_VERSION}; rebuild the cache")
+        self.config = SampleConfig.from_dict(self.manifest["sample_config"])
+        if expected_config is not None:
+            exp = expected_config.to_dict() if isinstance(expected_config, SampleConfig) else dict(expected_config)
+            diff = config_mismatch(exp, self.manifest["sample_config"])
+            if diff:
+                raise CacheError(f"{manifest_path}: cache built with another sample config: {diff}")
+        self._shards: list[_Shard] = []
+        self._starts: list[int] = []
+        total = 0
+        for entry in self.manifest["shards"]:
+            if entry["samples"] == 0:
+                continue
+            shard = _Shard(self.root / entry["name"])
+            if shard.size != entry["samples"]:
+                raise CacheError(f"{shard.path}: holds {shard.size} samples, manifest says {entry['samples']}")
+            self._starts.append(total)
+            self._shards.append(shard)
+            total += shard.size
+        self._len = total
+
+    def __len__(self) -> int:
+        return self._len
+
+    def _locate(self, index: int) -> tuple[_Shard, int]:
+        if not 0 <= index < self._len:
+            raise IndexError(f"sample {index} outside cache of {self._len}")
+        k = bisect_right(self._starts, index) - 1
+        return self._shards[k], index - self._starts[k]
+
+    def __getitem__(self, index: int) -> Sample:
+        shard, i = self._locate(int(index))
+        a = shard.arrays
+        a0, a1 = int(a["agent_offsets"][i]), int(a["agent_offsets"][i + 1])
+        p0, p1 = int(a["poly_offsets"][i]), int(a["poly_offsets"][i + 1])
+        q0, q1 = int(a["point_offsets"][p0]), int(a["point_offsets"][p1])
+        return Sample(
+            scenario_id=str(a["scenario_id"][i]), track_id=str(a["track_id"][i]),
+            origin=np.array(a["origin"][i]),
+            agent_states=np.array(a["agent_states"][a0:a1]), agent_valid=np.array(a["agent_valid"][a0:a1]),
+            agent_type=np.array(a["agent_type"][a0:a1]), agent_is_sdc=np.array(a["agent_is_sdc"][a0:a1]),
+            agent_future=np.array(a["agent_future"][a0:a1]),
+            agent_future_valid=np.array(a["agent_future_valid"][a0:a1]),
+            map_points=np.array(a["map_points"][q0:q1]),
+            map_offsets=np.array(a["point_offsets"][p0:p1 + 1]) - q0,
+            map_types=np.array(a["map_types"][p0:p1]),
+            object_type=int(a["object_type"][i]), trajectory_type=int(a["trajectory_type"][i]),
+            kalman_difficulty=float(a["kalman_difficulty"][i]), mode_label=int(a["mode_label"][i]),
+        )
+
+    def column(self, name: str) -> np.ndarray:
+        """A per-sample fixed-size field over the whole cache, e.g. "target" -> [S, T, 4]."""
+        if name not in _FIXED:
+            raise KeyError(f"{name!r} is not a per-sample field; choose from {_FIXED}")
+        if not self._shards:
+            return np.zeros((0,))
+        return np.concatenate([np.asarray(s.arrays[name]) for s in self._shards])
+
+    def nbytes(self) -> int:
+        """Bytes on disk of all shards."""
+        return sum(p.stat().st_size for s in self._shards for p in s.path.iterdir())

@@ -1,0 +1,108 @@
+"""`LightningDataModule` over sample caches (and, for synthetic data, the split it creates if missing)."""
+
+from __future__ import annotations
+
+import logging
+from pathlib import Path
+
+import lightning as L
+from torch.utils.data import DataLoader
+
+from unitraj_awta.data.dataset import SampleDataset, collate_samples
+from unitraj_awta.data.features import MAP_FEAT_DIM, FeatureConfig
+from unitraj_awta.data.features import agent_feat_dim as feat_dim_for
+from unitraj_awta.data.samples import SampleConfig
+
+log = logging.getLogger(__name__)
+
+
+def ensure_synthetic_split(cache_dir: str | Path, num_scenes: int, seed: int, cfg: SampleConfig,
+                           workers: int = 1) -> None:
+    """Create (or finish) a synthetic cache at `cache_dir` unless a complete one is there."""
+    from data_prep.pipeline import run_pipeline
+    from data_prep.synthetic import SyntheticSource
+
+    manifest = Path(cache_dir) / "manifest.json"
+    if manifest.is_file():
+        import json
+
+        if json.loads(manifest.read_text()).get("complete"):
+            return
+    log.info("creating synthetic split %s (%d scenes, seed %d)", cache_dir, num_scenes, seed)
+    run_pipeline(SyntheticSource(num_scenes, seed=seed), cache_dir, cfg, workers=workers, progress=False,
+                 source_args={"num_scenes": num_scenes, "seed": seed})
+
+
+class ForecastDataModule(L.LightningDataModule):
+    """Train / val / test loaders over caches built with `sample` config.
+
+    Args:
+        train_dir, val_dir, test_dir: cache directories (test optional).
+        sample: the sample config the caches must have been built with (refused otherwise).
+        synthetic: if set ({train_scenes, val_scenes, seed}), missing caches are generated.
+        agent_feat_dim, map_feat_dim, past_len, future_len: declared feature sizes that models read
+            from the data config; checked against the sample config here.
+    """
+
+    def __init__(self, train_dir: str, val_dir: str, sample: dict, test_dir: str | None = None,
+                 features: dict | None = None, synthetic: dict | None = None, batch_size: int = 32,
+                 val_batch_size: int | None = None, num_workers: int = 0, pin_memory: bool = False,
+                 persistent_workers: bool = False, shuffle: bool = True, drop_last: bool = False,
+                 agent_feat_dim: int | None = None, map_feat_dim: int | None = None,
+                 past_len: int | None = None, future_len: int | None = None, **_: object):
+        super().__init__()
+        self.sample = SampleConfig.from_dict(dict(sample))
+        self.features = FeatureConfig(**(features or {}))
+        checks = {"agent_feat_dim": (agent_feat_dim, feat_dim_for(self.sample.past_len)),
+                  "map_feat_dim": (map_feat_dim, MAP_FEAT_DIM),
+                  "past_len": (past_len, self.sample.past_len), "future_len": (future_len, self.sample.future_len)}
+        for key, (got, want) in checks.items():
+            if got is not None and int(got) != want:
+                raise ValueError(f"data.{key}={got} disagrees with the sample config (needs {want})")
+        self.dirs = {"train": train_dir, "val": val_dir, "test": test_dir}
+        self.synthetic = dict(synthetic) if synthetic else None
+        self.batch_size = batch_size
+        self.val_batch_size = val_batch_size or batch_size
+        self.loader_kw = {"num_workers": num_workers, "pin_memory": pin_memory,
+                          "persistent_workers": persistent_workers and num_workers > 0,
+                          "collate_fn": collate_samples}
+        self.shuffle, self.drop_last = shuffle, drop_last
+        self.datasets: dict[str, SampleDataset] = {}
+
+    def prepare_data(self) -> None:
+        if self.synthetic is None:
+            return
+        seed = int(self.synthetic.get("seed", 0))
+        ensure_synthetic_split(self.dirs["train"], int(self.synthetic["train_scenes"]), seed, self.sample)
+        # a different seed for validation so no scene is shared
+        ensure_synthetic_split(self.dirs["val"], int(self.synthetic["val_scenes"]), seed + 1_000_003,
+                               self.sample)
+
+    def _dataset(self, split: str) -> SampleDataset:
+        if split not in self.datasets:
+            if not self.dirs[split]:
+                raise ValueError(f"data.{split}_dir is not set")
+            self.datasets[split] = SampleDataset(self.dirs[split], self.sample, self.features)
+        return self.datasets[split]
+
+    def setup(self, stage: str | None = None) -> None:
+        if stage in (None, "fit"):
+            self._dataset("train")
+            self._dataset("val")
+        if stage == "validate":
+            self._dataset("val")
+        if stage in ("test", "predict"):
+            self._dataset("test" if self.dirs["test"] else "val")
+
+    def train_dataloader(self) -> DataLoader:
+        return DataLoader(self._dataset("train"), batch_size=self.batch_size, shuffle=self.shuffle,
+                          drop_last=self.drop_last, **self.loader_kw)
+
+    def val_dataloader(self) -> DataLoader:
+        return DataLoader(self._dataset("val"), batch_size=self.val_batch_size, shuffle=False, **self.loader_kw)
+
+    def test_dataloader(self) -> DataLoader:
+        split = "test" if self.dirs["test"] else "val"
+        return DataLoader(self._dataset(split), batch_size=self.val_batch_size, shuffle=False, **self.loader_kw)
+
+    predict_dataloader = test_dataloader

@@ -1,0 +1,92 @@
+"""Per-sample labels for metric breakdowns: WOMD trajectory type and Kalman difficulty."""
+
+from __future__ import annotations
+
+from enum import IntEnum
+
+import numpy as np
+
+
+class TrajectoryType(IntEnum):
+    STATIONARY = 0
+    STRAIGHT = 1
+    STRAIGHT_LEFT = 2
+    STRAIGHT_RIGHT = 3
+    LEFT_TURN = 4
+    RIGHT_TURN = 5
+    LEFT_U_TURN = 6
+    RIGHT_U_TURN = 7
+
+
+# Thresholds of WOMD's track classifier (motion metrics utilities).
+_MAX_SPEED_STATIONARY = 2.0
+_MAX_DISPLACEMENT_STATIONARY = 5.0
+_MAX_LATERAL_STRAIGHT = 5.0
+_MIN_LONGITUDINAL_U_TURN = -5.0
+_MAX_HEADING_DIFF_STRAIGHT = np.pi / 6.0
+
+KALMAN_BUCKETS = (("easy", 0.0, 30.0), ("medium", 30.0, 60.0), ("hard", 60.0, np.inf))
+
+
+def _wrap(a: float) -> float:
+    return float((a + np.pi) % (2 * np.pi) - np.pi)
+
+
+def classify_trajectory(start_xy: np.ndarray, start_heading: float, start_v: np.ndarray,
+                        end_xy: np.ndarray, end_heading: float, end_v: np.ndarray) -> TrajectoryType:
+    """WOMD's rule-based class of a track from its first and last state (any common frame)."""
+    delta = np.asarray(end_xy, np.float64) - np.asarray(start_xy, np.float64)
+    c, s = np.cos(start_heading), np.sin(start_heading)
+    dx, dy = c * delta[0] + s * delta[1], -s * delta[0] + c * delta[1]
+    max_speed = max(float(np.hypot(*start_v)), float(np.hypot(*end_v)))
+    heading_diff = _wrap(end_heading - start_heading)
+    if max_speed < _MAX_SPEED_STATIONARY and float(np.hypot(*delta)) < _MAX_DISPLACEMENT_STATIONARY:
+        return TrajectoryType.STATIONARY
+    if abs(heading_diff) < _MAX_HEADING_DIFF_STRAIGHT:
+        if abs(dy) < _MAX_LATERAL_STRAIGHT:
+            return TrajectoryType.STRAIGHT
+        return TrajectoryType.STRAIGHT_RIGHT if dy < 0 else TrajectoryType.STRAIGHT_LEFT
+    if heading_diff < -_MAX_HEADING_DIFF_STRAIGHT and dy < 0:
+        return TrajectoryType.RIGHT_U_TURN if dx < _MIN_LONGITUDINAL_U_TURN else TrajectoryType.RIGHT_TURN
+    if dx < _MIN_LONGITUDINAL_U_TURN:
+        return TrajectoryType.LEFT_U_TURN
+    return TrajectoryType.LEFT_TURN
+
+
+def kalman_difficulty(past_xy: np.ndarray, past_valid: np.ndarray, future_xy: np.ndarray,
+                      future_valid: np.ndarray, dt: float = 0.1, process_noise: float = 1.0,
+                      measurement_noise: float = 0.1) -> float:
+    """Error (m) of a constant-velocity Kalman filter's forecast at the last valid future step.
+
+    past_xy: [Tp, 2], past_valid: [Tp], future_xy: [T, 2], future_valid: [T]. Returns 0 when there is no
+    valid future step or no valid past.
+    """
+    if not future_valid.any() or not past_valid.any():
+        return 0.0
+    F = np.eye(4)
+    F[0, 2] = F[1, 3] = dt
+    H = np.zeros((2, 4))
+    H[0, 0] = H[1, 1] = 1.0
+    Q = np.eye(4) * process_noise * dt
+    R = np.eye(2) * measurement_noise
+    first = int(np.argmax(past_valid))
+    x = np.array([past_xy[first, 0], past_xy[first, 1], 0.0, 0.0])
+    P = np.diag([1.0, 1.0, 100.0, 100.0])
+    for t in range(first + 1, past_xy.shape[0]):
+        x, P = F @ x, F @ P @ F.T + Q
+        if past_valid[t]:
+            y = past_xy[t] - H @ x
+            S = H @ P @ H.T + R
+            K = P @ H.T @ np.linalg.inv(S)
+            x, P = x + K @ y, (np.eye(4) - K @ H) @ P
+    last = int(np.flatnonzero(future_valid)[-1])
+    horizon = (last + 1) * dt
+    pred = x[:2] + x[2:] * horizon
+    return float(np.linalg.norm(pred - future_xy[last]))
+
+
+def kalman_bucket(error: float) -> str:
+    for name, lo, hi in KALMAN_BUCKETS:
+        if lo <= error < hi:
+            return name
+    return "hard"
