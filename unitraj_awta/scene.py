@@ -188,7 +188,7 @@ class Scene:
         bad_types = ~np.isin(self.object_type, [int(t) for t in ObjectType])
         if bad_types.any():
             i = int(np.flatnonzero(bad_types)[0])
-            raise SceneError(f"{where}: track {self.track_ids[i]!r}: unknown object type {self.object_type[i]}")
+            raise SceneError(f"{where}: track {str(self.track_ids[i])!r}: unknown object type {self.object_type[i]}")
         for name in ("positions", "headings", "velocities", "sizes"):
             arr = getattr(self, name)
             finite = np.isfinite(arr).reshape(A, T, -1).all(-1)
@@ -196,7 +196,7 @@ class Scene:
             if bad.any():
                 i, t = (int(v) for v in np.argwhere(bad)[0])
                 raise SceneError(
-                    f"{where}: track {self.track_ids[i]!r}: non-finite {name} in valid frame {t}")
+                    f"{where}: track {str(self.track_ids[i])!r}: non-finite {name} in valid frame {t}")
         L = self.map_types.shape[0]
         if self.map_offsets.shape != (L + 1,) or self.map_ids.shape != (L,):
             raise SceneError(f"{where}: map_offsets must be [L+1] and map_ids [L] for L={L} polylines")

@@ -1,0 +1,286 @@
+"""Argoverse 2 motion-forecasting reader: scenario parquet + log map JSON -> `Scene`.
+
+One work item per scenario directory (`<input>/<scenario_id>/scenario_<id>.parquet` and
+`log_map_archive_<id>.json`). The map is read with av2's own API (`ArgoverseStaticMap.from_json`,
+centerlines from `get_lane_segment_centerline`). The track table is read column-wise with pyarrow
+and scattered into [A, T] arrays in one vectorised step: it holds the same values that
+`av2.datasets.motion_forecasting.scenario_serialization.load_argoverse_scenario_parquet` builds
+(the tests check that) without one Python object per state, ~10x faster over 250k scenarios.
+
+Note: this module is `data_prep.av2`; `av2` below is the installed av2 package (absolute imports).
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Iterator
+from pathlib import Path
+
+import numpy as np
+import pyarrow.parquet as pq
+from av2.datasets.motion_forecasting.data_schema import ObjectType as Av2ObjectType
+from av2.map.lane_segment import LaneMarkType, LaneType
+from av2.map.map_api import ArgoverseStaticMap
+
+from data_prep.source import Failure, SceneSource
+from unitraj_awta.scene import ObjectType, PolylineType, Scene, SceneError, TrackRole
+
+#: AV2's official current frame: 50 observed steps (5 s) then 60 to predict (6 s), 110 in all.
+AV2_CURRENT_INDEX = 49
+#: the ego vehicle's track id in every AV2 scenario
+AV2_SDC_ID = "AV"
+
+OBJECT_TYPES: dict[str, ObjectType] = {
+    Av2ObjectType.VEHICLE.value: ObjectType.VEHICLE,
+    Av2ObjectType.BUS.value: ObjectType.VEHICLE,
+    Av2ObjectType.PEDESTRIAN.value: ObjectType.PEDESTRIAN,
+    Av2ObjectType.CYCLIST.value: ObjectType.CYCLIST,
+    Av2ObjectType.MOTORCYCLIST.value: ObjectType.CYCLIST,
+    # a parked bicycle is not a cyclist: it cannot be scored and does not move by itself
+    Av2ObjectType.RIDERLESS_BICYCLE.value: ObjectType.OTHER,
+    Av2ObjectType.STATIC.value: ObjectType.OTHER,
+    Av2ObjectType.BACKGROUND.value: ObjectType.OTHER,
+    Av2ObjectType.CONSTRUCTION.value: ObjectType.OTHER,
+    Av2ObjectType.UNKNOWN.value: ObjectType.OTHER,
+}
+
+#: AV2 has no object sizes: (length, width, height) defaults in metres by AV2 type. Length and width
+#: of vehicle, pedestrian, cyclist, bus follow ScenarioNet's AV2 converter (what UniTraj trains on).
+DEFAULT_SIZES: dict[str, tuple[float, float, float]] = {
+    "vehicle": (4.0, 2.0, 1.5),
+    "bus": (12.0, 2.5, 3.0),
+    "pedestrian": (0.5, 0.5, 1.7),
+    "cyclist": (2.0, 0.7, 1.7),
+    "motorcyclist": (2.0, 0.8, 1.6),
+    "riderless_bicycle": (1.8, 0.6, 1.1),
+}
+OTHER_SIZE = (1.0, 1.0, 1.0)
+
+LANE_TYPES: dict[str, PolylineType] = {
+    LaneType.VEHICLE.value: PolylineType.LANE_SURFACE_STREET,
+    LaneType.BUS.value: PolylineType.LANE_SURFACE_STREET,
+    LaneType.BIKE.value: PolylineType.LANE_BIKE,
+}
+
+_L = PolylineType
+MARK_TYPES: dict[str, PolylineType] = {
+    LaneMarkType.DASHED_WHITE.value: _L.ROAD_LINE_BROKEN_SINGLE_WHITE,
+    LaneMarkType.SOLID_WHITE.value: _L.ROAD_LINE_SOLID_SINGLE_WHITE,
+    LaneMarkType.DOUBLE_SOLID_WHITE.value: _L.ROAD_LINE_SOLID_DOUBLE_WHITE,
+    # no broken double white in our vocabulary: crossing is allowed, as for a broken single white
+    LaneMarkType.DOUBLE_DASH_WHITE.value: _L.ROAD_LINE_BROKEN_SINGLE_WHITE,
+    # a double white with one solid side: the nearest restrictive kind
+    LaneMarkType.DASH_SOLID_WHITE.value: _L.ROAD_LINE_SOLID_DOUBLE_WHITE,
+    LaneMarkType.SOLID_DASH_WHITE.value: _L.ROAD_LINE_SOLID_DOUBLE_WHITE,
+    LaneMarkType.DASHED_YELLOW.value: _L.ROAD_LINE_BROKEN_SINGLE_YELLOW,
+    LaneMarkType.SOLID_YELLOW.value: _L.ROAD_LINE_SOLID_SINGLE_YELLOW,
+    LaneMarkType.DOUBLE_SOLID_YELLOW.value: _L.ROAD_LINE_SOLID_DOUBLE_YELLOW,
+    LaneMarkType.DOUBLE_DASH_YELLOW.value: _L.ROAD_LINE_BROKEN_DOUBLE_YELLOW,
+    # solid on one side, dashed on the other: WOMD's "passing double yellow"
+    LaneMarkType.DASH_SOLID_YELLOW.value: _L.ROAD_LINE_PASSING_DOUBLE_YELLOW,
+    LaneMarkType.SOLID_DASH_YELLOW.value: _L.ROAD_LINE_PASSING_DOUBLE_YELLOW,
+    LaneMarkType.SOLID_BLUE.value: _L.ROAD_LINE_UNKNOWN,
+    LaneMarkType.NONE.value: _L.ROAD_LINE_UNKNOWN,
+    LaneMarkType.UNKNOWN.value: _L.ROAD_LINE_UNKNOWN,
+}
+
+TRACK_COLUMNS = ("track_id", "object_type", "object_category", "timestep",
+                 "position_x", "position_y", "heading", "velocity_x", "velocity_y")
+SCENARIO_COLUMNS = ("scenario_id", "start_timestamp", "end_timestamp", "num_timestamps",
+                    "focal_track_id", "city")
+OPTIONAL_COLUMNS = ("map_id", "slice_id")
+
+
+def boundary_ids(lane_ids: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Map ids of a lane segment's (left, right) boundary polylines: -(2 id + 1), -(2 id + 2).
+
+    AV2's own ids are non-negative, so these never collide with a lane, crosswalk or drivable area.
+    """
+    lane_ids = np.asarray(lane_ids, np.int64)
+    return -(2 * lane_ids + 1), -(2 * lane_ids + 2)
+
+
+def _closed(poly: np.ndarray) -> np.ndarray:
+    if len(poly) >= 2 and not np.array_equal(poly[0], poly[-1]):
+        return np.concatenate([poly, poly[:1]], axis=0)
+    return poly
+
+
+def _read_tracks(parquet: Path) -> dict:
+    """Columns of the scenario table as numpy arrays; SceneError names a missing column."""
+    names = set(pq.read_schema(parquet).names)
+    for col in TRACK_COLUMNS + SCENARIO_COLUMNS:
+        if col not in names:
+            raise SceneError(f"missing column {col!r} in {parquet.name}")
+    cols = list(TRACK_COLUMNS + SCENARIO_COLUMNS) + [c for c in OPTIONAL_COLUMNS if c in names]
+    table = pq.read_table(parquet, columns=cols)
+    if table.num_rows == 0:
+        raise SceneError(f"no rows in {parquet.name}")
+    out = {c: table.column(c).to_numpy() for c in TRACK_COLUMNS}
+    out.update({c: table.column(c)[0].as_py() for c in cols if c not in TRACK_COLUMNS})
+    return out
+
+
+def _map_polylines(map_json: Path) -> tuple[list[np.ndarray], list[int], list[int]]:
+    """Lane centerlines with their left/right boundaries, crosswalks, drivable areas (sorted by id)."""
+    static_map = ArgoverseStaticMap.from_json(map_json)
+    polylines: list[np.ndarray] = []
+    types: list[int] = []
+    ids: list[int] = []
+    for lane_id in sorted(static_map.vector_lane_segments):
+        lane = static_map.vector_lane_segments[lane_id]
+        left = lane.left_lane_boundary.xyz
+        right = lane.right_lane_boundary.xyz
+        center = static_map.get_lane_segment_centerline(lane_id)
+        if center.shape[1] == 2:  # av2 drops z for a lane whose boundary is a single point
+            z = np.full((len(center), 1), np.concatenate([left[:, 2], right[:, 2]]).mean())
+            center = np.concatenate([center, z], axis=1)
+        left_id, right_id = boundary_ids(np.array([lane_id]))
+        polylines += [center, left, right]
+        types += [int(LANE_TYPES.get(lane.lane_type.value, PolylineType.LANE_UNDEFINED)),
+                  int(MARK_TYPES.get(lane.left_mark_type.value, PolylineType.ROAD_LINE_UNKNOWN)),
+                  int(MARK_TYPES.get(lane.right_mark_type.value, PolylineType.ROAD_LINE_UNKNOWN))]
+        ids += [int(lane_id), int(left_id[0]), int(right_id[0])]
+    for pc_id in sorted(static_map.vector_pedestrian_crossings):
+        polylines.append(static_map.vector_pedestrian_crossings[pc_id].polygon)  # closed, 5 points
+        types.append(int(PolylineType.CROSSWALK))
+        ids.append(int(pc_id))
+    for da_id in sorted(static_map.vector_drivable_areas):
+        polylines.append(_closed(static_map.vector_drivable_areas[da_id].xyz))
+        types.append(int(PolylineType.DRIVABLE_AREA))
+        ids.append(int(da_id))
+    return polylines, types, ids
+
+
+def scene_from_av2(scenario_parquet: str | os.PathLike, map_json: str | os.PathLike) -> Scene:
+    """Convert one AV2 scenario (parquet + its log map JSON) to a validated `Scene`.
+
+    Tracks are ordered by track id (as av2's loader groups them); timestamps are seconds from the
+    first frame (the absolute start, in ns, is `meta["start_timestamp_ns"]`). Track z is 0 (AV2
+    tracks are 2D) and sizes are per-type defaults (`DEFAULT_SIZES`). Raises `SceneError`.
+    """
+    parquet, map_json = Path(scenario_parquet), Path(map_json)
+    cols = _read_tracks(parquet)
+    T = int(cols["num_timestamps"])
+    sid = str(cols["scenario_id"])
+    # the same interpolation as av2's loader: only start, end and count are stored
+    ts_ns = np.linspace(float(cols["start_timestamp"]), float(cols["end_timestamp"]), num=T)
+    timestamps = (ts_ns - ts_ns[0]) / 1e9
+
+    track_id = cols["track_id"].astype(str)
+    ids, first, row_track = np.unique(track_id, return_index=True, return_inverse=True)
+    A = len(ids)
+    step = cols["timestep"].astype(np.int64)
+    if step.min() < 0 or step.max() >= T:
+        bad = int(np.flatnonzero((step < 0) | (step >= T))[0])
+        raise SceneError(f"scene {sid!r} (av2): track {track_id[bad]!r}: timestep {step[bad]} "
+                         f"outside [0, {T})")
+
+    positions = np.zeros((A, T, 3), np.float32)
+    velocities = np.zeros((A, T, 2), np.float32)
+    headings = np.zeros((A, T), np.float32)
+    valid = np.zeros((A, T), bool)
+    positions[row_track, step, 0] = cols["position_x"]
+    positions[row_track, step, 1] = cols["position_y"]
+    velocities[row_track, step, 0] = cols["velocity_x"]
+    velocities[row_track, step, 1] = cols["velocity_y"]
+    headings[row_track, step] = cols["heading"]
+    valid[row_track, step] = True
+
+    av2_types = cols["object_type"].astype(str)[first]
+    object_type = np.array([OBJECT_TYPES.get(t, ObjectType.OTHER) for t in av2_types], np.int8)
+    size_per_track = np.array([DEFAULT_SIZES.get(t, OTHER_SIZE) for t in av2_types], np.float32).reshape(A, 3)
+    sizes = np.where(valid[..., None], size_per_track[:, None, :], np.float32(0))
+    category = cols["object_category"].astype(np.int64)[first]
+    if category.min() < TrackRole.FRAGMENT or category.max() > TrackRole.FOCAL:
+        i = int(np.flatnonzero((category < 0) | (category > 3))[0])
+        raise SceneError(f"scene {sid!r} (av2): track {ids[i]!r}: unknown object_category {category[i]}")
+    role = category.astype(np.int8)  # AV2's TrackCategory numbering is ours
+
+    if not map_json.is_file():
+        raise SceneError(f"missing map JSON {map_json.name} in {map_json.parent}")
+    polylines, types, map_ids = _map_polylines(map_json)
+    offsets = np.zeros(len(polylines) + 1, np.int64)
+    offsets[1:] = np.cumsum([len(p) for p in polylines])
+    map_points = (np.concatenate(polylines, 0) if polylines else np.zeros((0, 3))).astype(np.float32)
+
+    meta = {"city": str(cols["city"]), "focal_track_id": str(cols["focal_track_id"]),
+            "start_timestamp_ns": float(ts_ns[0])}
+    if cols.get("map_id") is not None:
+        meta["map_id"] = str(cols["map_id"])
+    if cols.get("slice_id") is not None:
+        meta["slice_id"] = str(cols["slice_id"])
+    return Scene(
+        scenario_id=sid,
+        source="av2",
+        timestamps=timestamps.astype(np.float64),
+        current_index=AV2_CURRENT_INDEX,
+        track_ids=ids.astype(str),
+        object_type=object_type,
+        role=role,
+        is_sdc=ids == AV2_SDC_ID,
+        to_predict=(role == TrackRole.FOCAL) | (role == TrackRole.SCORED),
+        positions=positions,
+        headings=headings,
+        velocities=velocities,
+        sizes=sizes.astype(np.float32),
+        valid=valid,
+        map_points=map_points,
+        map_offsets=offsets,
+        map_types=np.asarray(types, np.int8),
+        map_ids=np.asarray(map_ids, np.int64),
+        meta=meta,
+    ).validate()
+
+
+def _scenario_files(directory: Path) -> tuple[Path | None, Path]:
+    """(scenario parquet or None, expected map JSON path) of one scenario directory."""
+    sid = directory.name
+    parquet = directory / f"scenario_{sid}.parquet"
+    if not parquet.is_file():
+        found = sorted(directory.glob("scenario_*.parquet"))
+        parquet = found[0] if found else None
+    if parquet is not None:
+        sid = parquet.stem[len("scenario_"):]
+    return parquet, directory / f"log_map_archive_{sid}.json"
+
+
+class Av2Source(SceneSource):
+    """An AV2 split directory (e.g. `train/`) of scenario directories; one work item per scenario.
+
+    `input_dir` may also be a single scenario directory.
+    """
+
+    name = "av2"
+    items_per_shard = 64
+
+    def __init__(self, input_dir: str | os.PathLike):
+        self.input_dir = Path(input_dir)
+
+    def work_items(self) -> list[str]:
+        root = self.input_dir
+        if not root.is_dir():
+            raise FileNotFoundError(f"AV2 input directory does not exist: {root}")
+        if any(root.glob("scenario_*.parquet")):
+            return [str(root)]
+        items = sorted(e.path for e in os.scandir(root) if e.is_dir() and not e.name.startswith("."))
+        if not items:
+            raise ValueError(f"AV2 input directory has no scenario directories: {root}")
+        return items
+
+    def read(self, item: str) -> Iterator[Scene | Failure]:
+        directory = Path(item)
+        record = directory.name
+        try:
+            parquet, map_json = _scenario_files(directory)
+            if parquet is None:
+                yield Failure(item, record, f"missing scenario parquet (scenario_*.parquet) in {directory}")
+                return
+            if not map_json.is_file():
+                yield Failure(item, record, f"missing map JSON {map_json.name} in {directory}")
+                return
+            yield scene_from_av2(parquet, map_json)
+        except SceneError as e:
+            yield Failure(item, record, str(e))
+        except Exception as e:  # never raise out of read: a corrupt parquet or JSON, ...
+            yield Failure(item, record, f"{type(e).__name__}: {e}")

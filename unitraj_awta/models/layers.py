@@ -1,0 +1,158 @@
+"""Building blocks shared by the models: MLPs, masked pooling, sine position embedding, attention.
+
+Conventions: masks are bool with True = valid; attention masks are [B, Q, S] (or broadcastable
+[B, 1, S]) with True = the query may attend to that key. Nothing here calls `.cuda()`: device and
+dtype follow the inputs, and everything works under bf16 autocast.
+"""
+
+from __future__ import annotations
+
+import math
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+Tensor = torch.Tensor
+
+
+def mlp(dims: list[int], norm: bool = True, final_act: bool = False) -> nn.Sequential:
+    """Linear stack dims[0] -> ... -> dims[-1]; hidden layers are Linear + LayerNorm + ReLU.
+
+    The last Linear has no norm / activation unless `final_act` (then it gets them too).
+    LayerNorm instead of MTR's BatchNorm: a sample's output never depends on the rest of its batch.
+    """
+    layers: list[nn.Module] = []
+    n = len(dims) - 1
+    for i in range(n):
+        last = i == n - 1
+        act = (not last) or final_act
+        layers.append(nn.Linear(dims[i], dims[i + 1], bias=not (act and norm)))
+        if act:
+            if norm:
+                layers.append(nn.LayerNorm(dims[i + 1]))
+            layers.append(nn.ReLU(inplace=True))
+    return nn.Sequential(*layers)
+
+
+def masked_max(x: Tensor, mask: Tensor, dim: int) -> Tensor:
+    """Max over `dim` of x [..., P, C] where mask [..., P] is True; 0 where no entry is valid."""
+    neg = torch.finfo(x.dtype).min
+    filled = x.masked_fill(~mask.unsqueeze(-1), neg)
+    pooled = filled.amax(dim=dim)
+    return pooled * mask.any(dim=dim).unsqueeze(-1).to(pooled.dtype)
+
+
+def sine_embedding(pos: Tensor, dim: int, temperature: float = 10000.0) -> Tensor:
+    """Sine/cosine embedding of 2-D positions (metres), as DAB-DETR / MTR.
+
+    Args:
+        pos: [..., 2] x, y.
+        dim: output width, a multiple of 4 (dim / 2 per coordinate, half sine half cosine).
+    Returns:
+        [..., dim] in at least float32 (positions up to hundreds of metres need it).
+    """
+    if dim % 4:
+        raise ValueError(f"sine embedding width must be a multiple of 4, got {dim}")
+    pos = pos.to(torch.promote_types(pos.dtype, torch.float32))
+    quarter = dim // 4
+    freq = temperature ** (-torch.arange(quarter, device=pos.device, dtype=pos.dtype) / quarter)
+    angles = pos.unsqueeze(-1) * (2 * math.pi) * freq  # [..., 2, quarter]
+    emb = torch.cat([angles.sin(), angles.cos()], dim=-1)  # [..., 2, dim / 2]
+    return emb.flatten(-2)
+
+
+def attend(q: Tensor, k: Tensor, v: Tensor, mask: Tensor | None = None, dropout_p: float = 0.0) -> Tensor:
+    """Scaled dot-product attention with a boolean mask and no NaN for queries without any key.
+
+    Args:
+        q: [B, H, Q, E]; k: [B, H, S, E]; v: [B, H, S, Ev].
+        mask: [B, Q, S] or [B, 1, S] bool, True = may attend; None = all keys.
+    Returns:
+        [B, H, Q, Ev]; rows whose mask is all False are 0.
+    """
+    if mask is None:
+        return F.scaled_dot_product_attention(q, k, v, dropout_p=dropout_p)
+    has_key = mask.any(-1, keepdim=True)  # [B, Q|1, 1]
+    # an all-False row would give NaN (0/0): let it attend everywhere, then zero its output
+    safe = (mask | ~has_key).unsqueeze(1)
+    out = F.scaled_dot_product_attention(q, k, v, attn_mask=safe, dropout_p=dropout_p)
+    return out * has_key.unsqueeze(1).to(out.dtype)
+
+
+def split_heads(x: Tensor, num_heads: int) -> Tensor:
+    """[B, S, H * D] -> [B, H, S, D]."""
+    B, S, C = x.shape
+    return x.view(B, S, num_heads, C // num_heads).transpose(1, 2)
+
+
+def merge_heads(x: Tensor) -> Tensor:
+    """[B, H, S, D] -> [B, S, H * D]."""
+    B, H, S, D = x.shape
+    return x.transpose(1, 2).reshape(B, S, H * D)
+
+
+class MultiHeadAttention(nn.Module):
+    """Multi-head attention with separate q/k/v projections, on top of `attend`.
+
+    Args:
+        dim: query / output width; kv_dim: key and value input width (default dim).
+    """
+
+    def __init__(self, dim: int, num_heads: int, kv_dim: int | None = None, dropout: float = 0.0):
+        super().__init__()
+        if dim % num_heads:
+            raise ValueError(f"width {dim} is not divisible by {num_heads} heads")
+        kv_dim = kv_dim or dim
+        self.num_heads = num_heads
+        self.dropout = dropout
+        self.q_proj = nn.Linear(dim, dim)
+        self.k_proj = nn.Linear(kv_dim, dim)
+        self.v_proj = nn.Linear(kv_dim, dim)
+        self.out_proj = nn.Linear(dim, dim)
+
+    def forward(self, query: Tensor, key: Tensor, value: Tensor, mask: Tensor | None = None) -> Tensor:
+        """query [B, Q, dim], key / value [B, S, kv_dim], mask [B, Q|1, S] -> [B, Q, dim]."""
+        h = self.num_heads
+        q = split_heads(self.q_proj(query), h)
+        k = split_heads(self.k_proj(key), h)
+        v = split_heads(self.v_proj(value), h)
+        out = attend(q, k, v, mask, self.dropout if self.training else 0.0)
+        return self.out_proj(merge_heads(out))
+
+
+class FeedForward(nn.Sequential):
+    """Linear -> activation -> dropout -> Linear."""
+
+    def __init__(self, dim: int, hidden: int, dropout: float = 0.0, activation: str = "gelu"):
+        act = nn.GELU() if activation == "gelu" else nn.ReLU(inplace=True)
+        super().__init__(nn.Linear(dim, hidden), act, nn.Dropout(dropout), nn.Linear(hidden, dim))
+
+
+class PolylineEncoder(nn.Module):
+    """PointNet over the points of each polyline (MTR's polyline encoder).
+
+    Per-point MLP, max-pool, concatenate the pooled feature to every point, second per-point MLP,
+    max-pool, output MLP. Invalid points never reach a pooled value, so their content is irrelevant.
+
+    Args:
+        in_dim: per-point input width; hidden: per-point width; num_layers: per-point layers in total,
+        num_pre_layers of them before the first pooling; out_dim: output width.
+    """
+
+    def __init__(self, in_dim: int, hidden: int, num_layers: int, num_pre_layers: int, out_dim: int):
+        super().__init__()
+        if not 1 <= num_pre_layers < num_layers:
+            raise ValueError("need 1 <= num_pre_layers < num_layers")
+        self.pre = mlp([in_dim] + [hidden] * num_pre_layers, final_act=True)
+        self.post = mlp([2 * hidden] + [hidden] * (num_layers - num_pre_layers), final_act=True)
+        self.out = mlp([hidden, hidden, out_dim], norm=False)
+
+    def forward(self, x: Tensor, mask: Tensor) -> Tensor:
+        """x [B, M, P, C], mask [B, M, P] -> [B, M, out_dim], zero for polylines without valid points."""
+        h = self.pre(x)
+        pooled = masked_max(h, mask, dim=2)
+        h = torch.cat([h, pooled.unsqueeze(2).expand_as(h)], dim=-1)
+        h = masked_max(self.post(h), mask, dim=2)
+        valid = mask.any(-1, keepdim=True)
+        return self.out(h) * valid.to(h.dtype)
