@@ -22,9 +22,9 @@ class SampleDataset(Dataset):
     """
 
     def __init__(self, cache_dir: str, expected_config: SampleConfig | dict | None = None,
-                 features: FeatureConfig = FeatureConfig()):
+                 features: FeatureConfig | None = None):
         self.cache_dir = str(cache_dir)
-        self.features = features
+        self.features = features or FeatureConfig()
         self.expected_config = expected_config
         self._reader: CacheReader | None = None
         self._len = len(self.reader)

@@ -76,24 +76,27 @@ def map_features(points: np.ndarray, offsets: np.ndarray, types: np.ndarray,
     mask = np.zeros((M, P), bool)
     if M == 0:
         return feats, mask
+    Q = points.shape[0]
     seg = np.repeat(np.arange(M), counts)
-    k = np.arange(points.shape[0]) - offsets[:-1][seg]
+    k = np.arange(Q) - offsets[:-1][seg]
     first = k == 0
-    prev = np.where(first[:, None], points, np.roll(points, 1, axis=0))
-    nxt_idx = np.minimum(np.arange(points.shape[0]) + 1, points.shape[0] - 1)
-    has_next = ~first | (counts[seg] > 1)
+    prev = np.empty_like(points)
+    prev[1:] = points[:-1]
+    prev[first] = points[first]
     step = points - prev
-    step[first] = np.where(has_next[first, None], points[nxt_idx[first]] - points[first], 0.0)
+    # the first point takes the direction of the step after it (when its segment has one)
+    nxt = np.flatnonzero(first & (counts[seg] > 1))
+    step[nxt] = points[nxt + 1] - points[nxt]
     norm = np.linalg.norm(step, axis=-1, keepdims=True)
-    direction = np.where(norm > 1e-6, step / np.maximum(norm, 1e-6), 0.0)
-    xyz = points.copy()
+    direction = np.divide(step, norm, out=np.zeros_like(step), where=norm > 1e-6)
+    per_point = np.zeros((Q, MAP_FEAT_DIM), np.float32)
+    per_point[:, 0:3] = points
+    per_point[:, 3:6] = direction
+    per_point[:, 6:9] = prev
     if cfg.mask_z:
-        xyz[:, 2] = 0.0
-        prev = prev.copy()
-        prev[:, 2] = 0.0
-    feats[seg, k, 0:3] = xyz
-    feats[seg, k, 3:6] = direction
-    feats[seg, k, 6:9] = prev
-    feats[seg, k, 9 + types[seg].astype(np.int64)] = 1.0
+        per_point[:, 2] = 0.0
+        per_point[:, 8] = 0.0
+    per_point[np.arange(Q), 9 + types[seg].astype(np.int64)] = 1.0
+    feats[seg, k] = per_point
     mask[seg, k] = True
     return feats, mask
