@@ -18,7 +18,7 @@ from waymo_open_dataset.protos import scenario_pb2
 
 from data_prep.source import Failure, SceneSource
 from data_prep.tfrecord import RecordError, index_records, read_record_at
-from unitraj_awta.scene import PolylineType, Scene, SceneError, TrackRole
+from unitraj_awta.scene import ObjectType, PolylineType, Scene, SceneError, TrackRole
 
 #: WOMD's official current frame (1.1 s of history at 10 Hz); the proto carries it too.
 WOMD_CURRENT_INDEX = 10
@@ -132,13 +132,14 @@ def scene_from_womd_proto(scenario: scenario_pb2.Scenario) -> Scene:
         if len(track.states) != T:
             raise SceneError(f"scene {sid!r} (womd): track {track.id}: {len(track.states)} states "
                              f"for {T} timestamps")
-        if T:
-            states[i] = [(s.center_x, s.center_y, s.center_z, s.length, s.width, s.height, s.heading,
-                          s.velocity_x, s.velocity_y, s.valid) for s in track.states]
+        states[i] = [(s.center_x, s.center_y, s.center_z, s.length, s.width, s.height, s.heading,
+                      s.velocity_x, s.velocity_y, s.valid) for s in track.states]
     valid = states[..., 9] > 0.5
     states[~valid] = 0.0  # WOMD fills invalid states with -1; ours are zeros
     track_ids = np.array([str(t.id) for t in scenario.tracks], dtype=str).reshape(A)
-    object_type = np.array([t.object_type for t in scenario.tracks], np.int8).reshape(A)
+    object_type = np.array([t.object_type for t in scenario.tracks], np.int64).reshape(A)
+    object_type[(object_type < 0) | (object_type > ObjectType.OTHER)] = ObjectType.OTHER  # newer enum values
+    object_type = object_type.astype(np.int8)
 
     to_predict = np.zeros(A, bool)
     for req in scenario.tracks_to_predict:
