@@ -4,6 +4,10 @@ Layout of a cache directory:
     manifest.json             schema version, sample config, source, counts, failures, shard list
     shard_00000/              one directory of `.npy` files per shard (ragged data as flat arrays
       report.json             + offsets, so only what is valid is stored); report.json marks it finished
+
+Each scene's map segments are stored once per shard (`seg_*`, `scene_*`); a sample keeps the indices
+of its segments (`map_index`) and its frame (`origin`, `origin_z`); its agent-frame map is rebuilt at
+load time by `samples.map_to_agent_frame`, bit-identical to what `build_samples` returned.
     ...
 
 A shard is written under a temporary name and renamed when complete, so a killed job never leaves a
@@ -20,14 +24,14 @@ from pathlib import Path
 
 import numpy as np
 
-from unitraj_awta.data.samples import Sample, SampleConfig
+from unitraj_awta.data.samples import Sample, SampleConfig, gather_segments, map_to_agent_frame
 
-SCHEMA_VERSION = 1
+SCHEMA_VERSION = 2
 MANIFEST = "manifest.json"
 SHARD_REPORT = "report.json"
 
 # per-sample fixed-size fields, stored with a leading [S] dimension
-_FIXED = ("origin", "object_type", "trajectory_type", "kalman_difficulty", "mode_label",
+_FIXED = ("origin", "origin_z", "object_type", "trajectory_type", "kalman_difficulty", "mode_label",
           "target", "target_mask", "target_final_idx", "scenario_id", "track_id")
 # per-agent ragged fields, indexed by agent_offsets
 _AGENT = ("agent_states", "agent_valid", "agent_type", "agent_is_sdc", "agent_future", "agent_future_valid")
@@ -75,14 +79,38 @@ def _pack(samples: list[Sample], cfg: SampleConfig) -> dict[str, np.ndarray]:
         parts = [getattr(s, name) for s in samples]
         arrays[name] = (np.concatenate(parts).astype(dtypes[name]) if parts
                         else np.zeros(empty[name], dtypes[name]))
-    seg_counts = [s.map_types.shape[0] for s in samples]
-    arrays["poly_offsets"] = np.concatenate([[0], np.cumsum(seg_counts)]).astype(np.int64)
-    point_counts = np.concatenate([np.diff(s.map_offsets) for s in samples]) if samples else np.zeros(0)
-    arrays["point_offsets"] = np.concatenate([[0], np.cumsum(point_counts)]).astype(np.int64)
-    arrays["map_points"] = (np.concatenate([s.map_points for s in samples]).astype(np.float32)
-                            if samples else np.zeros((0, 3), np.float32))
-    arrays["map_types"] = (np.concatenate([s.map_types for s in samples]).astype(np.int8)
-                           if samples else np.zeros(0, np.int8))
+    # maps: each scene's segments once, each sample's chosen segments as indices into them
+    scene_of: dict[int, int] = {}
+    maps = []
+    for s in samples:
+        if s.map_source is None or s.map_index is None:
+            raise ValueError(f"sample {s.scenario_id}/{s.track_id} has no map_source: build it with build_samples")
+        if id(s.map_source) not in scene_of:
+            scene_of[id(s.map_source)] = len(maps)
+            maps.append(s.map_source)
+    # keep only the segments some sample of the scene uses, and renumber the samples' indices
+    used = [np.unique(np.concatenate([s.map_index for s in samples if scene_of[id(s.map_source)] == g]))
+            .astype(np.int64) for g in range(len(maps))]
+    kept = []
+    for m, u in zip(maps, used):
+        point_idx, offsets = gather_segments(m.offsets, u)
+        kept.append((m.points[point_idx], offsets, m.types[u], m.center))
+    arrays["sample_scene"] = np.array([scene_of[id(s.map_source)] for s in samples], np.int32)
+    arrays["origin_z"] = np.array([s.origin_z for s in samples], np.float32)
+    arrays["poly_offsets"] = np.concatenate(
+        [[0], np.cumsum([s.map_index.shape[0] for s in samples])]).astype(np.int64)
+    arrays["map_index"] = (np.concatenate([np.searchsorted(used[scene_of[id(s.map_source)]], s.map_index)
+                                           for s in samples]).astype(np.int32)
+                           if samples else np.zeros(0, np.int32))
+    arrays["scene_map_center"] = np.array([k[3] for k in kept], np.float64).reshape(len(kept), 2)
+    arrays["scene_seg_start"] = np.concatenate(
+        [[0], np.cumsum([k[2].shape[0] for k in kept])]).astype(np.int64)
+    arrays["seg_point_offsets"] = np.concatenate(
+        [[0], np.cumsum(np.concatenate([np.diff(k[1]) for k in kept]) if kept else [])]).astype(np.int64)
+    arrays["seg_points"] = (np.concatenate([k[0] for k in kept]).astype(np.float32)
+                            if kept else np.zeros((0, 3), np.float32))
+    arrays["seg_types"] = (np.concatenate([k[2] for k in kept]).astype(np.int8)
+                           if kept else np.zeros(0, np.int8))
     return arrays
 
 
@@ -131,6 +159,8 @@ class _Shard:
         self.path = path
         self.arrays = {p.stem: np.load(p, mmap_mode="r", allow_pickle=False) for p in path.glob("*.npy")}
         self.size = int(self.arrays["target"].shape[0])
+        # small and hit on every read: keep in memory
+        self.seg_point_offsets = np.asarray(self.arrays["seg_point_offsets"])
 
 
 class CacheReader:
@@ -187,19 +217,24 @@ class CacheReader:
         a = shard.arrays
         a0, a1 = int(a["agent_offsets"][i]), int(a["agent_offsets"][i + 1])
         p0, p1 = int(a["poly_offsets"][i]), int(a["poly_offsets"][i + 1])
-        q0, q1 = int(a["point_offsets"][p0]), int(a["point_offsets"][p1])
+        g = int(a["sample_scene"][i])
+        seg = int(a["scene_seg_start"][g]) + np.asarray(a["map_index"][p0:p1], np.int64)
+        point_idx, map_offsets = gather_segments(shard.seg_point_offsets, seg)
+        origin = np.array(a["origin"][i])
+        map_points = map_to_agent_frame(np.asarray(a["seg_points"][point_idx]) if point_idx.size
+                                        else np.zeros((0, 3), np.float32),
+                                        np.asarray(a["scene_map_center"][g]), origin, float(a["origin_z"][i]))
         return Sample(
             scenario_id=str(a["scenario_id"][i]), track_id=str(a["track_id"][i]),
-            origin=np.array(a["origin"][i]),
+            origin=origin,
             agent_states=np.array(a["agent_states"][a0:a1]), agent_valid=np.array(a["agent_valid"][a0:a1]),
             agent_type=np.array(a["agent_type"][a0:a1]), agent_is_sdc=np.array(a["agent_is_sdc"][a0:a1]),
             agent_future=np.array(a["agent_future"][a0:a1]),
             agent_future_valid=np.array(a["agent_future_valid"][a0:a1]),
-            map_points=np.array(a["map_points"][q0:q1]),
-            map_offsets=np.array(a["point_offsets"][p0:p1 + 1]) - q0,
-            map_types=np.array(a["map_types"][p0:p1]),
+            map_points=map_points, map_offsets=map_offsets, map_types=np.array(a["seg_types"][seg]),
             object_type=int(a["object_type"][i]), trajectory_type=int(a["trajectory_type"][i]),
             kalman_difficulty=float(a["kalman_difficulty"][i]), mode_label=int(a["mode_label"][i]),
+            origin_z=float(a["origin_z"][i]),
         )
 
     def column(self, name: str) -> np.ndarray:

@@ -87,6 +87,12 @@ class Sample:
     trajectory_type: int
     kalman_difficulty: float
     mode_label: int = -1
+    #: z of the agent frame's origin (the frame's x, y, heading are `origin`)
+    origin_z: float = 0.0
+    #: the scene's map segments and which of them (in order) this sample keeps; the cache stores
+    #: the segments once per scene and `map_index` per sample
+    map_source: MapSegments | None = None
+    map_index: np.ndarray | None = None
 
     @property
     def target(self) -> np.ndarray:
@@ -111,11 +117,41 @@ class BuildReport:
 
 @dataclass
 class MapSegments:
-    """World-frame map segments of a scene: points [Q, 3], offsets [G + 1], types [G]."""
+    """Map segments of a scene, shared by all its samples (the cache stores them once per scene).
+
+    points: [Q, 3] float32, x, y relative to `center` and absolute z (float32 keeps mm precision);
+    offsets: [G + 1] int64; types: [G] int8; center: [2] float64 world x, y.
+    """
 
     points: np.ndarray
     offsets: np.ndarray
     types: np.ndarray
+    center: np.ndarray
+
+
+def map_to_agent_frame(points: np.ndarray, center: np.ndarray, origin: np.ndarray, origin_z: float
+                       ) -> np.ndarray:
+    """Scene-map points [Q, 3] (relative to `center`) -> [Q, 3] float32 in the agent frame.
+
+    The one place this transform is computed, so the cache can store a scene's map once and rebuild
+    every sample's map bit-identically at load time.
+    """
+    c, s = np.cos(origin[2]), np.sin(origin[2])
+    dx = points[:, 0].astype(np.float64) + (center[0] - origin[0])
+    dy = points[:, 1].astype(np.float64) + (center[1] - origin[1])
+    out = np.empty(points.shape, np.float32)
+    out[:, 0] = c * dx + s * dy
+    out[:, 1] = -s * dx + c * dy
+    out[:, 2] = points[:, 2].astype(np.float64) - origin_z
+    return out
+
+
+def gather_segments(offsets: np.ndarray, index: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Point indices of the segments `index` (in that order) and their new offsets [len(index) + 1]."""
+    counts = (offsets[1:] - offsets[:-1])[index]
+    new_offsets = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
+    starts = np.repeat(offsets[:-1][index] - new_offsets[:-1], counts)
+    return starts + np.arange(new_offsets[-1]), new_offsets
 
 
 def resample_polylines(points: np.ndarray, offsets: np.ndarray, spacing: float
@@ -172,7 +208,12 @@ def build_map_segments(scene: Scene, cfg: SampleConfig) -> MapSegments:
     seg_end = np.minimum(seg_start + cfg.max_points, offs[1:][seg_poly])
     seg_offsets = np.concatenate([[0], np.cumsum(seg_end - seg_start)]).astype(np.int64)
     # segments are contiguous slices in order, so the points array is unchanged
-    return MapSegments(points=pts, offsets=seg_offsets, types=scene.map_types[seg_poly].astype(np.int8))
+    center = pts[:, :2].astype(np.float64).mean(0) if pts.shape[0] else np.zeros(2)
+    center = np.round(center, 0)  # whole metres: keeps the relative coordinates exact to represent
+    rel = pts.astype(np.float64)
+    rel[:, :2] -= center
+    return MapSegments(points=rel.astype(np.float32), offsets=seg_offsets,
+                       types=scene.map_types[seg_poly].astype(np.int8), center=center)
 
 
 # --------------------------------------------------------------------------------------------------
@@ -248,8 +289,6 @@ def build_samples(scene: Scene, cfg: SampleConfig, segments: MapSegments | None 
     valid_p, valid_f = _window(scene.valid, past_frames), _window(scene.valid, fut_frames)
     has_past = valid_p.any(1)
     cur_xy = scene.positions[:, cur, :2]
-    seg_counts = np.diff(segments.offsets)
-    seg_of_point = np.repeat(np.arange(seg_counts.shape[0]), seg_counts)
 
     samples = []
     for a in targets:
@@ -281,22 +320,21 @@ def build_samples(scene: Scene, cfg: SampleConfig, segments: MapSegments | None 
         fut[~vf] = 0.0
 
         # map: nearest segments to a point `center_offset` ahead, within map_range of the agent
+        origin = np.array([ox, oy, heading], np.float64)
         if segments.points.shape[0]:
-            local = segments.points - center
-            lxy = _rotate(local[:, :2], c, s)
+            local = map_to_agent_frame(segments.points, segments.center, origin, oz)
             anchor = np.asarray(cfg.center_offset, np.float64)
-            d_anchor = np.linalg.norm(lxy - anchor, axis=-1)
-            d_agent = np.linalg.norm(lxy, axis=-1)
-            seg_d = np.minimum.reduceat(d_anchor, segments.offsets[:-1]) if seg_counts.size else d_anchor[:0]
-            seg_near = np.minimum.reduceat(d_agent, segments.offsets[:-1]) if seg_counts.size else seg_d
+            d_anchor = np.linalg.norm(local[:, :2] - anchor, axis=-1)
+            d_agent = np.linalg.norm(local[:, :2], axis=-1)
+            seg_d = np.minimum.reduceat(d_anchor, segments.offsets[:-1])
+            seg_near = np.minimum.reduceat(d_agent, segments.offsets[:-1])
             keep = np.flatnonzero(seg_near <= cfg.map_range)
             keep = keep[np.argsort(seg_d[keep], kind="stable")][: cfg.max_polylines]
             keep.sort()  # keep map order stable (input order) among the chosen
-            mask = np.isin(seg_of_point, keep)
-            mpts = np.concatenate([lxy[mask], local[mask, 2:3]], axis=1).astype(np.float32)
-            moff = np.concatenate([[0], np.cumsum(seg_counts[keep])]).astype(np.int64)
-            mtypes = segments.types[keep]
+            point_idx, moff = gather_segments(segments.offsets, keep)
+            mpts, mtypes = local[point_idx], segments.types[keep]
         else:
+            keep = np.zeros(0, np.int64)
             mpts, moff, mtypes = np.zeros((0, 3), np.float32), np.zeros(1, np.int64), np.zeros(0, np.int8)
 
         last = int(np.flatnonzero(vf[0])[-1])
@@ -306,12 +344,13 @@ def build_samples(scene: Scene, cfg: SampleConfig, segments: MapSegments | None 
         kd = kalman_difficulty(st[0, :, 0:2], vp[0], fut[0, :, 0:2], vf[0])
         samples.append(Sample(
             scenario_id=str(scene.scenario_id), track_id=str(scene.track_ids[a]),
-            origin=np.array([ox, oy, heading], np.float64),
+            origin=origin,
             agent_states=st, agent_valid=vp, agent_type=scene.object_type[order].astype(np.int8),
             agent_is_sdc=scene.is_sdc[order].astype(bool), agent_future=fut, agent_future_valid=vf,
             map_points=mpts, map_offsets=moff, map_types=mtypes.astype(np.int8),
             object_type=int(scene.object_type[a]), trajectory_type=int(ttype), kalman_difficulty=kd,
             mode_label=int(scene.mode_label[a]) if scene.mode_label is not None else -1,
+            origin_z=oz, map_source=segments, map_index=keep.astype(np.int32),
         ))
     report.samples = len(samples)
     return samples, report
