@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import platform
 import statistics
 import subprocess
@@ -21,37 +22,50 @@ import torch
 import torch.nn.functional as F
 
 from unitraj_awta.data.batch import random_batch
-from unitraj_awta.losses import MultiHypothesisLoss, Progress, hypothesis_weights
-from unitraj_awta.losses.regression import gaussian_nll, velocity_l1
+from unitraj_awta.losses import MultiHypothesisLoss, Progress
 from unitraj_awta.models.prediction import Prediction
 
 PROGRESS = Progress(epoch=5, step=0, max_epochs=150)
 RESULTS = Path(__file__).resolve().parent / "results" / "losses.json"
 
 
+def _mode_nll(traj: torch.Tensor, gt: torch.Tensor, m: torch.Tensor) -> torch.Tensor:
+    """GMM NLL of one mode through plain autograd, as the official per-mode loop writes it.
+
+    traj [B, T, C], gt [B, T, 2], m [B, T] float -> [B] summed over valid steps.
+    """
+    dx = gt[:, :, 0] - traj[:, :, 0]
+    dy = gt[:, :, 1] - traj[:, :, 1]
+    log_std1 = torch.clip(traj[:, :, 2], min=-1.609, max=5.0)
+    log_std2 = torch.clip(traj[:, :, 3], min=-1.609, max=5.0)
+    std1, std2 = torch.exp(log_std1), torch.exp(log_std2)
+    rho = torch.clip(traj[:, :, 4], min=-0.5, max=0.5)
+    coef = log_std1 + log_std2 + 0.5 * torch.log(1 - rho**2)
+    expo = (0.5 / (1 - rho**2)) * (dx**2 / std1**2 + dy**2 / std2**2 - 2 * rho * dx * dy / (std1 * std2))
+    return ((coef + expo) * m).sum(dim=-1)
+
+
 def loop_objective(pred: Prediction, batch, temperature: float, vel_weight: float = 0.5) -> torch.Tensor:
-    """The same objective, one mode (and one layer) at a time, as the official code is structured."""
-    y, mask = batch.target, batch.target_mask
-    m = mask.float()
+    """The same objective with the official code's structure: plain autograd, one mode (and layer) at a time."""
+    y, m = batch.target, batch.target_mask.float()
+    gt = y[..., :2]
     layers = pred.layer_trajs or [pred.trajs]
     logits_l = pred.layer_logits or [pred.logits]
-    last = layers[-1].detach()
-    K = last.shape[1]
-    cols = []
-    for k in range(K):  # assignment distance, per mode
-        err = torch.linalg.vector_norm(last[:, k, :, :2] - y[..., :2], dim=-1)
-        cols.append((err * m).sum(-1) / m.sum(-1).clamp(min=1))
-    dist = torch.stack(cols, dim=1)
-    q = hypothesis_weights("awta", dist, temperature=temperature)
+    last = layers[-1]
+    # assignment from the last layer: mean L2 over valid steps, detached
+    dist = (last[..., 0:2].detach() - gt[:, None]).norm(dim=-1)
+    dist = (dist * m[:, None]).sum(-1) / m.sum(-1)[:, None]
+    q = torch.softmax(-(dist - dist.min(-1, keepdim=True).values) / temperature, dim=-1).detach()
     winner = dist.argmin(-1)
     total = 0.0
     for trajs, logits in zip(layers, logits_l):
         reg = 0.0
         vel = 0.0
-        for k in range(K):  # weighted regression, per mode: slicing costs a full-size gradient each in backward
-            reg = reg + q[:, k] * gaussian_nll(trajs[:, k], y, mask)
-            if trajs.shape[-1] == 7:
-                vel = vel + q[:, k] * velocity_l1(trajs[:, k, :, 5:7], y[..., 2:4], mask)
+        for k in range(trajs.shape[1]):  # slicing one mode costs a full-size zero gradient in backward
+            traj = trajs[:, k]
+            reg = reg + _mode_nll(traj, gt, m) * q[:, k]
+            if traj.shape[-1] == 7:
+                vel = vel + ((traj[:, :, 5:7] - y[:, :, 2:4]).abs().sum(-1) * m).sum(-1) * q[:, k]
         total = total + (reg + vel_weight * vel).mean() + F.cross_entropy(logits, winner)
     return total / len(layers)
 
@@ -67,18 +81,29 @@ def make_inputs(B: int, K: int, T: int, C: int, layers: int, seed: int = 0):
     return pred, batch, tl + ll
 
 
-def time_fb(fn, leaves, repeats: int) -> tuple[float, torch.Tensor, list[torch.Tensor]]:
-    """Median seconds of forward + backward; also the loss and gradients of the last run."""
-    times = []
-    for i in range(repeats + 2):  # 2 warm-up runs
-        for leaf in leaves:
-            leaf.grad = None
-        t0 = time.perf_counter()
-        loss = fn()
-        loss.backward()
-        if i >= 2:
-            times.append(time.perf_counter() - t0)
-    return statistics.median(times), loss.detach(), [leaf.grad.clone() for leaf in leaves]
+def time_pair(fns: dict, leaves: list[torch.Tensor], repeats: int) -> dict:
+    """Run the candidates alternately (so load on a shared machine hits both alike) and time each.
+
+    Returns per name: median wall ms, median CPU ms of this thread, and the loss and gradients of its
+    last run. CPU time of the thread is the robust number on a shared machine with one intra-op thread.
+    """
+    out = {name: {"wall": [], "cpu": []} for name in fns}
+    for i in range(repeats + 2):  # 2 warm-up rounds
+        for name, fn in fns.items():
+            for leaf in leaves:
+                leaf.grad = None
+            w0, c0 = time.perf_counter(), time.thread_time()
+            loss = fn()
+            loss.backward()
+            w1, c1 = time.perf_counter(), time.thread_time()
+            if i >= 2:
+                out[name]["wall"].append(1e3 * (w1 - w0))
+                out[name]["cpu"].append(1e3 * (c1 - c0))
+            out[name]["loss"] = loss.detach()
+            out[name]["grads"] = [leaf.grad.clone() for leaf in leaves]
+    for r in out.values():
+        r["wall_ms"], r["cpu_ms"] = statistics.median(r.pop("wall")), statistics.median(r.pop("cpu"))
+    return out
 
 
 def rel(a: torch.Tensor, b: torch.Tensor) -> float:
@@ -100,8 +125,12 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--batch", type=int, default=256)
     ap.add_argument("--horizon", type=int, default=60)
-    ap.add_argument("--repeats", type=int, default=7)
+    ap.add_argument("--repeats", type=int, default=11)
+    ap.add_argument("--threads", type=int, default=1,
+                    help="intra-op threads (default 1: with 2 threads on a shared 2-core machine, OpenMP "
+                         "barriers make timings swing by 10x)")
     args = ap.parse_args()
+    torch.set_num_threads(args.threads)
     torch.manual_seed(0)
     cases = [("wayformer-style (C=5, 1 layer)", 5, 1), ("mtr-style (C=7, 6 layers, use_last)", 7, 6)]
     rows = []
@@ -110,24 +139,35 @@ def main() -> None:
             pred, batch, leaves = make_inputs(args.batch, K, args.horizon, C, layers)
             loss_fn = MultiHypothesisLoss(method="awta", T0=10.0, rho=0.834, dense_weight=0.0)
             temperature = loss_fn.schedule_values(PROGRESS, K)["temperature"]
-            t_vec, l_vec, g_vec = time_fb(lambda: loss_fn(pred, batch, PROGRESS)[0], leaves, args.repeats)  # noqa: B023
-            t_loop, l_loop, g_loop = time_fb(lambda: loop_objective(pred, batch, temperature), leaves,  # noqa: B023
-                                             args.repeats)
+            res = time_pair({
+                "vectorised": lambda: loss_fn(pred, batch, PROGRESS)[0],  # noqa: B023
+                "loop": lambda: loop_objective(pred, batch, temperature),  # noqa: B023
+            }, leaves, args.repeats)
+            v, lp = res["vectorised"], res["loop"]
             rows.append({
                 "case": name, "B": args.batch, "T": args.horizon, "K": K, "C": C, "layers": layers,
-                "vectorised_ms": 1e3 * t_vec, "loop_ms": 1e3 * t_loop, "speedup": t_loop / t_vec,
-                "rel_diff_loss": rel(l_vec, l_loop), "rel_diff_grad": max(rel(a, b) for a, b in zip(g_vec, g_loop)),
+                "vectorised_cpu_ms": v["cpu_ms"], "loop_cpu_ms": lp["cpu_ms"],
+                "vectorised_wall_ms": v["wall_ms"], "loop_wall_ms": lp["wall_ms"],
+                "speedup_cpu": lp["cpu_ms"] / v["cpu_ms"], "speedup_wall": lp["wall_ms"] / v["wall_ms"],
+                "rel_diff_loss": rel(v["loss"], lp["loss"]),
+                "rel_diff_grad": max(rel(a, b) for a, b in zip(v["grads"], lp["grads"])),
             })
-    meta = {"command": "python -m benchmarks.bench_losses", "cpu": cpu_model(), "threads": torch.get_num_threads(),
-            "torch": torch.__version__, "repeats": args.repeats, "statistic": "median of forward+backward"}
+    meta = {"command": "python -m benchmarks.bench_losses", "cpu": cpu_model(), "logical_cpus": os.cpu_count(),
+            "threads": torch.get_num_threads(), "torch": torch.__version__, "repeats": args.repeats,
+            "statistic": "median over alternating runs of forward+backward; cpu = this thread's CPU time"}
     RESULTS.parent.mkdir(parents=True, exist_ok=True)
     RESULTS.write_text(json.dumps({"meta": meta, "rows": rows}, indent=2) + "\n")
-    print(f"CPU: {meta['cpu']}, {meta['threads']} threads, torch {meta['torch']}, median of {args.repeats}\n")
-    print("| case | B | T | K | vectorised (ms) | per-mode loop (ms) | speed-up | rel. diff loss / grad |")
+    print(f"CPU: {meta['cpu']} ({meta['logical_cpus']} cores), {meta['threads']} intra-op thread(s), "
+          f"torch {meta['torch']}, median of {args.repeats} alternating runs\n")
+    print("| case | B | T | K | vectorised ms (CPU / wall) | per-mode loop ms (CPU / wall) "
+          "| speed-up (CPU / wall) | max rel. diff loss / grad |")
     print("|---|---|---|---|---|---|---|---|")
     for r in rows:
-        print(f"| {r['case']} | {r['B']} | {r['T']} | {r['K']} | {r['vectorised_ms']:.1f} | {r['loop_ms']:.1f} "
-              f"| {r['speedup']:.1f}x | {r['rel_diff_loss']:.1e} / {r['rel_diff_grad']:.1e} |")
+        print(f"| {r['case']} | {r['B']} | {r['T']} | {r['K']} "
+              f"| {r['vectorised_cpu_ms']:.1f} / {r['vectorised_wall_ms']:.1f} "
+              f"| {r['loop_cpu_ms']:.1f} / {r['loop_wall_ms']:.1f} "
+              f"| {r['speedup_cpu']:.1f}x / {r['speedup_wall']:.1f}x "
+              f"| {r['rel_diff_loss']:.1e} / {r['rel_diff_grad']:.1e} |")
     print(f"\nwrote {RESULTS}")
 
 

@@ -377,3 +377,14 @@ def test_configs_instantiate_with_spec_defaults(name):
         assert fn.eps == 0.05
     if name in ("ewta", "dac"):
         assert fn.stage_epochs is None
+
+
+def test_no_schedule_state_resume_is_exact():
+    fn = MultiHypothesisLoss(method="awta", T0=10.0, rho=0.834)
+    assert len(fn.state_dict()) == 0 and not list(fn.parameters())
+    batch = random_batch(batch_size=2, seed=25)
+    for e in range(5):  # "training" does not advance anything inside the loss
+        fn(make_pred(2, 6, seed=e), batch, Progress(epoch=e, step=10 * e))
+    fresh = MultiHypothesisLoss(method="awta", T0=10.0, rho=0.834)
+    p = Progress(epoch=3, step=30)
+    assert fn.schedule_values(p, 6) == fresh.schedule_values(p, 6) == {"temperature": 10.0 * 0.834**3}

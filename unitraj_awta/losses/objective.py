@@ -18,7 +18,7 @@ from torch import nn
 
 from unitraj_awta.data.batch import Batch
 from unitraj_awta.losses import schedules
-from unitraj_awta.losses.regression import gaussian_nll, l2, mean_l2_distance, velocity_l1
+from unitraj_awta.losses.regression import gaussian_nll, gaussian_terms, l2, mean_l2_distance, velocity_l1
 from unitraj_awta.losses.schedules import Progress
 from unitraj_awta.losses.weighting import METHODS, hypothesis_weights
 from unitraj_awta.models.prediction import Prediction
@@ -147,13 +147,14 @@ class MultiHypothesisLoss(nn.Module):
             return {"top_n": schedules.ewta_top_n(progress, num_modes, stage_epochs=self.stage_epochs, unit=unit)}
         return {"depth": schedules.dac_depth(progress, num_modes, stage_epochs=self.stage_epochs, unit=unit)}
 
-    def _regression(self, trajs: Tensor, target: Tensor, mask: Tensor) -> Tensor:
-        """[B, K] per-hypothesis regression loss; trajs [B, K, T, C], target [B, 1, T, 4], mask [B, 1, T]."""
+    def _terms(self, trajs: Tensor, target: Tensor, mask: Tensor, velocity: bool,
+               distance: bool) -> tuple[Tensor, Tensor | None, Tensor | None]:
+        """Per-hypothesis regression [B, K], velocity L1 [B, K] (or None) and, when `distance` and the
+        fused NLL runs, the detached ADE numerator [B, K]; trajs [B, K, T, C], target [B, 1, T, 4]."""
         if self.regression == "nll":
-            if trajs.shape[-1] < 5:
-                raise ValueError(f"regression='nll' needs 5 channels per step, got {trajs.shape[-1]}")
-            return gaussian_nll(trajs, target, mask)
-        return l2(trajs, target, mask, squared=self.regression == "squared_l2")
+            return gaussian_terms(trajs, target, mask, velocity=velocity, distance=distance)
+        reg = l2(trajs, target, mask, squared=self.regression == "squared_l2")
+        return reg, velocity_l1(trajs[..., 5:7], target[..., 2:4], mask) if velocity else None, None
 
     def forward(self, pred: Prediction, batch: Batch,
                 progress: Progress | None = None) -> tuple[Tensor, dict[str, Tensor | float]]:
@@ -175,12 +176,17 @@ class MultiHypothesisLoss(nn.Module):
 
         target = batch.target.float()
         tgt, tmask = target[:, None], batch.target_mask.bool()[:, None]  # [B, 1, T, 4], [B, 1, T]
-        valid = batch.target_mask.any(dim=-1)  # [B]: samples without a valid step get zero weight
-        n_valid = valid.sum().clamp_min(1)
+        steps = tmask.sum(dim=-1)  # [B, 1] valid steps
+        valid = steps[:, 0] > 0  # [B]: samples without a valid step get zero weight
+        n_valid = valid.sum().clamp_min(1).to(target.dtype)
+        count = steps.clamp_min(1).to(target.dtype)
         use_vel = C >= 7 and self.vel_weight > 0 and target.shape[-1] >= 4
 
-        def weights_of(trajs: Tensor) -> tuple[Tensor, Tensor]:
-            dist = assignment_distance(self.assign, trajs, batch, pred.anchors)
+        def weigh(trajs: Tensor, l2_sum: Tensor | None) -> tuple[Tensor, Tensor]:
+            if l2_sum is not None:  # ADE from the fused pass (same value as assignment_distance("ade"))
+                dist = l2_sum / count
+            else:
+                dist = assignment_distance(self.assign, trajs, batch, pred.anchors)
             q = hypothesis_weights(self.method, dist, temperature=sched.get("temperature"), eps=self.eps,
                                    top_n=sched.get("top_n"), depth=sched.get("depth"))
             return q, dist.argmin(dim=-1)  # k*: ties to the first index
@@ -188,16 +194,17 @@ class MultiHypothesisLoss(nn.Module):
         def valid_mean(x: Tensor) -> Tensor:  # [B] -> scalar mean over the valid samples
             return torch.where(valid, x, x.new_zeros(())).sum() / n_valid
 
-        if self.use_last:
-            q, winner = weights_of(layer_trajs[-1].float())
         reg = cls = vel = torch.zeros((), device=target.device)
-        for trajs, logits in zip(layer_trajs, layer_logits):
+        q = winner = last_winner = None
+        for trajs, logits in zip(reversed(layer_trajs), reversed(layer_logits)):  # last layer first
             trajs = trajs.float()
-            if not self.use_last:
-                q, winner = weights_of(trajs)
-            reg = reg + valid_mean((q * self._regression(trajs, tgt, tmask)).sum(dim=-1))
-            if use_vel:
-                vel_k = velocity_l1(trajs[..., 5:7], tgt[..., 2:4], tmask)
+            need_q = q is None or not self.use_last
+            reg_k, vel_k, l2_sum = self._terms(trajs, tgt, tmask, use_vel, need_q and self.assign == "ade")
+            if need_q:
+                q, winner = weigh(trajs, l2_sum)
+                last_winner = winner if last_winner is None else last_winner
+            reg = reg + valid_mean((q * reg_k).sum(dim=-1))
+            if vel_k is not None:
                 vel = vel + valid_mean((q * vel_k).sum(dim=-1))
             ce = F.cross_entropy(logits.float(), winner, reduction="none")
             ce = torch.where(valid, ce, ce.new_zeros(())).sum()
@@ -214,7 +221,8 @@ class MultiHypothesisLoss(nn.Module):
             loss = loss + self.dense_weight * dense
             parts["dense"] = dense.detach()
 
-        hist = torch.bincount(winner[valid], minlength=K)  # winners of the last layer, valid samples
+        # winners of the last layer over the valid samples (scatter, not boolean indexing: no device sync)
+        hist = torch.zeros(K, dtype=torch.long, device=valid.device).scatter_add_(0, last_winner, valid.long())
         parts.update(sched)
         parts["effective_hypotheses"] = effective_hypotheses(hist)
         parts["winner_hist"] = hist
@@ -237,9 +245,11 @@ def dense_future_loss(dense_future: Tensor, batch: Batch) -> Tensor:
     """
     df = dense_future.float()
     fut, fmask = batch.agent_future.float(), batch.agent_future_mask.bool()
-    per_agent = gaussian_nll(df, fut, fmask)  # [B, N]
     if df.shape[-1] >= 7 and fut.shape[-1] >= 4:
-        per_agent = per_agent + velocity_l1(df[..., 5:7], fut[..., 2:4], fmask)
+        nll, vel, _ = gaussian_terms(df, fut, fmask, velocity=True)
+        per_agent = nll + vel  # [B, N]
+    else:
+        per_agent = gaussian_nll(df, fut, fmask)
     has_future = fmask.any(dim=-1)  # [B, N]
     per_sample = torch.where(has_future, per_agent, per_agent.new_zeros(())).sum(dim=-1)
     return (per_sample / has_future.sum(dim=-1).clamp_min(1)).mean()
