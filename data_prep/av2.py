@@ -5,8 +5,10 @@ One work item per scenario directory (`<input>/<scenario_id>/scenario_<id>.parqu
 centerlines as `get_lane_segment_centerline` computes them). The track table is read column-wise
 with pyarrow and scattered into [A, T] arrays in one vectorised step: the same values that
 `av2.datasets.motion_forecasting.scenario_serialization.load_argoverse_scenario_parquet` builds
-(the tests check that) without one Python object per state (~10x faster on the track table; 16 ms per
-scenario in all, 250k scenarios in AV2).
+(the tests check that) without one Python object per state (~10x faster on the track table).
+Lane centerlines are av2's `compute_midpoint_line`, computed for all lanes at once (`_centerlines`:
+the same floating-point operations, vectorised over the boundaries of equal length, bit for bit
+the same points; ~4x faster than one call per lane, which took most of the reading time).
 
 Note: this module is `data_prep.av2`; `av2` below is the installed av2 package (absolute imports).
 """
@@ -110,12 +112,13 @@ def _closed(poly: np.ndarray) -> np.ndarray:
 
 def _read_tracks(parquet: Path) -> dict:
     """Columns of the scenario table as numpy arrays; SceneError names a missing column."""
-    names = set(pq.read_schema(parquet).names)
-    for col in TRACK_COLUMNS + SCENARIO_COLUMNS:
-        if col not in names:
-            raise SceneError(f"missing column {col!r} in {parquet.name}")
-    cols = list(TRACK_COLUMNS + SCENARIO_COLUMNS) + [c for c in OPTIONAL_COLUMNS if c in names]
-    table = pq.read_table(parquet, columns=cols)
+    with pq.ParquetFile(parquet) as file:  # opened once for schema and data (read_table opens it twice)
+        names = set(file.schema_arrow.names)
+        for col in TRACK_COLUMNS + SCENARIO_COLUMNS:
+            if col not in names:
+                raise SceneError(f"missing column {col!r} in {parquet.name}")
+        cols = list(TRACK_COLUMNS + SCENARIO_COLUMNS) + [c for c in OPTIONAL_COLUMNS if c in names]
+        table = file.read(columns=cols, use_threads=False)  # one small file: threads only cost time
     if table.num_rows == 0:
         raise SceneError(f"no rows in {parquet.name}")
     out = {c: table.column(c).to_numpy() for c in TRACK_COLUMNS}
@@ -123,28 +126,92 @@ def _read_tracks(parquet: Path) -> dict:
     return out
 
 
-def _map_polylines(map_json: Path) -> tuple[list[np.ndarray], list[int], list[int]]:
+def _interp_arcs(polylines: list[np.ndarray], t: int) -> list[np.ndarray | None]:
+    """av2's `interp_arc(t, points)` of each [n, 3] polyline, the same operations batched over the
+    polylines with the same n; None where n < 2 or the arc length is not a positive finite number
+    (av2's function decides those: its own special cases and errors)."""
+    out: list[np.ndarray | None] = [None] * len(polylines)
+    by_length: dict[int, list[int]] = {}
+    for i, p in enumerate(polylines):
+        if p.ndim == 2 and len(p) >= 2:
+            by_length.setdefault(len(p), []).append(i)
+    eq = np.linspace(0, 1, t)
+    for n, idx in by_length.items():
+        points = np.stack([polylines[i] for i in idx])  # [k, n, d]
+        d = np.diff(points, axis=1)
+        chord = np.sqrt(np.add.reduce((d.conj() * d).real, axis=2))  # np.linalg.norm(..., axis=1)
+        total = np.add.reduce(chord, axis=1)  # np.sum of each row
+        ok = np.isfinite(total) & (total > 0)
+        if not ok.all():
+            keep = np.flatnonzero(ok)
+            idx, points, chord, total = [idx[j] for j in keep], points[keep], chord[keep], total[keep]
+            if not idx:
+                continue
+        chord = chord / total[:, None]
+        cumarc = np.zeros((len(idx), n))
+        cumarc[:, 1:] = np.cumsum(chord, axis=1)
+        # np.digitize(eq, cumarc) for non-decreasing bins: how many bins are <= each value
+        tbins = (cumarc[:, None, :] <= eq[None, :, None]).sum(axis=2)
+        tbins[(tbins <= 0) | (eq <= 0)[None]] = 1
+        tbins[(tbins >= n) | (eq >= 1)[None]] = n - 1
+        rows = np.arange(len(idx))[:, None]
+        s = np.divide(eq[None] - cumarc[rows, tbins - 1], chord[rows, tbins - 1])
+        anchors = points[rows, tbins - 1]
+        interp = anchors + (points[rows, tbins] - points[rows, tbins - 1]) * s[..., None]
+        for j, i in enumerate(idx):
+            out[i] = interp[j]
+    return out
+
+
+def _centerlines(lefts: list[np.ndarray], rights: list[np.ndarray]) -> list[np.ndarray]:
+    """The centerline of each lane segment from its [n, 3] boundaries: what av2's
+    `compute_midpoint_line(left, right, NUM_CENTERLINE_INTERP_PTS)` returns (bit for bit), with z
+    added where av2 drops it (a boundary of one point)."""
+    left_even = _interp_arcs(lefts, NUM_CENTERLINE_INTERP_PTS)
+    right_even = _interp_arcs(rights, NUM_CENTERLINE_INTERP_PTS)
+    out = []
+    for left, right, le, re in zip(lefts, rights, left_even, right_even):
+        if le is not None and re is not None and len(left) != 1 and len(right) != 1:
+            out.append((le + re) / 2.0)
+        else:  # av2's special cases (a boundary of one point) and errors
+            out.append(_centerline_reference(left, right))
+    return out
+
+
+def _centerline_reference(left: np.ndarray, right: np.ndarray) -> np.ndarray:
+    """One lane's centerline as `static_map.get_lane_segment_centerline(lane_id)` computes it."""
+    center, _ = compute_midpoint_line(left, right, NUM_CENTERLINE_INTERP_PTS)
+    if center.shape[1] == 2:  # av2 drops z for a lane whose boundary is a single point
+        z = np.full((len(center), 1), np.concatenate([left[:, 2], right[:, 2]]).mean())
+        center = np.concatenate([center, z], axis=1)
+    return center
+
+
+def _centerlines_reference(lefts: list[np.ndarray], rights: list[np.ndarray]) -> list[np.ndarray]:
+    """`_centerlines` one lane at a time (the reference the tests check it against)."""
+    return [_centerline_reference(left, right) for left, right in zip(lefts, rights)]
+
+
+def _map_polylines(map_json: Path, centerlines=_centerlines) -> tuple[list[np.ndarray], list[int], list[int]]:
     """Lane centerlines with their left/right boundaries, crosswalks, drivable areas (sorted by id)."""
     static_map = ArgoverseStaticMap.from_json(map_json)
     polylines: list[np.ndarray] = []
     types: list[int] = []
     ids: list[int] = []
-    for lane_id in sorted(static_map.vector_lane_segments):
-        lane = static_map.vector_lane_segments[lane_id]
-        left = lane.left_lane_boundary.xyz
-        right = lane.right_lane_boundary.xyz
-        # what `static_map.get_lane_segment_centerline(lane_id)` computes, without rebuilding the
-        # boundary arrays from their Point objects a second time
-        center, _ = compute_midpoint_line(left, right, NUM_CENTERLINE_INTERP_PTS)
-        if center.shape[1] == 2:  # av2 drops z for a lane whose boundary is a single point
-            z = np.full((len(center), 1), np.concatenate([left[:, 2], right[:, 2]]).mean())
-            center = np.concatenate([center, z], axis=1)
-        left_id, right_id = boundary_ids(np.array([lane_id]))
-        polylines += [center, left, right]
+    lane_ids = sorted(static_map.vector_lane_segments)
+    lanes = [static_map.vector_lane_segments[lane_id] for lane_id in lane_ids]
+    lefts = [lane.left_lane_boundary.xyz for lane in lanes]
+    rights = [lane.right_lane_boundary.xyz for lane in lanes]
+    # what `static_map.get_lane_segment_centerline(lane_id)` computes, without rebuilding the
+    # boundary arrays from their Point objects a second time
+    centers = centerlines(lefts, rights)
+    left_ids, right_ids = boundary_ids(np.array(lane_ids, np.int64))
+    for k, (lane_id, lane) in enumerate(zip(lane_ids, lanes)):
+        polylines += [centers[k], lefts[k], rights[k]]
         types += [int(LANE_TYPES.get(lane.lane_type.value, PolylineType.LANE_UNDEFINED)),
                   int(MARK_TYPES.get(lane.left_mark_type.value, PolylineType.ROAD_LINE_UNKNOWN)),
                   int(MARK_TYPES.get(lane.right_mark_type.value, PolylineType.ROAD_LINE_UNKNOWN))]
-        ids += [int(lane_id), int(left_id[0]), int(right_id[0])]
+        ids += [int(lane_id), int(left_ids[k]), int(right_ids[k])]
     for pc_id in sorted(static_map.vector_pedestrian_crossings):
         polylines.append(static_map.vector_pedestrian_crossings[pc_id].polygon)  # closed, 5 points
         types.append(int(PolylineType.CROSSWALK))
@@ -163,6 +230,12 @@ def scene_from_av2(scenario_parquet: str | os.PathLike, map_json: str | os.PathL
     first frame (the absolute start, in ns, is `meta["start_timestamp_ns"]`). Track z is 0 (AV2
     tracks are 2D) and sizes are per-type defaults (`DEFAULT_SIZES`). Raises `SceneError`.
     """
+    return _scene_from_av2(scenario_parquet, map_json, _centerlines)
+
+
+def _scene_from_av2(scenario_parquet, map_json, centerlines) -> Scene:
+    """`scene_from_av2` with lane centerlines from `centerlines` (`_centerlines` or, in the tests,
+    `_centerlines_reference`)."""
     parquet, map_json = Path(scenario_parquet), Path(map_json)
     cols = _read_tracks(parquet)
     T = int(cols["num_timestamps"])
@@ -203,7 +276,7 @@ def scene_from_av2(scenario_parquet: str | os.PathLike, map_json: str | os.PathL
 
     if not map_json.is_file():
         raise SceneError(f"missing map JSON {map_json.name} in {map_json.parent}")
-    polylines, types, map_ids = _map_polylines(map_json)
+    polylines, types, map_ids = _map_polylines(map_json, centerlines)
     offsets = np.zeros(len(polylines) + 1, np.int64)
     offsets[1:] = np.cumsum([len(p) for p in polylines])
     map_points = (np.concatenate(polylines, 0) if polylines else np.zeros((0, 3))).astype(np.float32)
