@@ -63,25 +63,27 @@ def kalman_difficulty(past_xy: np.ndarray, past_valid: np.ndarray, future_xy: np
     """
     if not future_valid.any() or not past_valid.any():
         return 0.0
-    F = np.eye(4)
-    F[0, 2] = F[1, 3] = dt
-    H = np.zeros((2, 4))
-    H[0, 0] = H[1, 1] = 1.0
-    Q = np.eye(4) * process_noise * dt
-    R = np.eye(2) * measurement_noise
+    # x and y are two independent [position, velocity] filters with the same noise and the same
+    # measurements' timing, so they share one covariance: run it on scalars (no 4x4 matrices).
+    q = process_noise * dt
+    r = measurement_noise
     first = int(np.argmax(past_valid))
-    x = np.array([past_xy[first, 0], past_xy[first, 1], 0.0, 0.0])
-    P = np.diag([1.0, 1.0, 100.0, 100.0])
+    pos = past_xy[first].astype(np.float64).copy()
+    vel = np.zeros(2)
+    p00, p01, p11 = 1.0, 0.0, 100.0
     for t in range(first + 1, past_xy.shape[0]):
-        x, P = F @ x, F @ P @ F.T + Q
+        pos = pos + vel * dt
+        p00, p01, p11 = p00 + 2 * dt * p01 + dt * dt * p11 + q, p01 + dt * p11, p11 + q
         if past_valid[t]:
-            y = past_xy[t] - H @ x
-            S = H @ P @ H.T + R
-            K = P @ H.T @ np.linalg.inv(S)
-            x, P = x + K @ y, (np.eye(4) - K @ H) @ P
+            s = p00 + r
+            k0, k1 = p00 / s, p01 / s
+            innov = past_xy[t] - pos
+            pos = pos + k0 * innov
+            vel = vel + k1 * innov
+            p00, p01, p11 = (1 - k0) * p00, (1 - k0) * p01, p11 - k1 * p01
     last = int(np.flatnonzero(future_valid)[-1])
     horizon = (last + 1) * dt
-    pred = x[:2] + x[2:] * horizon
+    pred = pos + vel * horizon
     return float(np.linalg.norm(pred - future_xy[last]))
 
 

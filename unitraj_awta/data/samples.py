@@ -127,6 +127,23 @@ class MapSegments:
     offsets: np.ndarray
     types: np.ndarray
     center: np.ndarray
+    #: [G, 2] float64 bounding-circle centres (relative to `center`) and [G] radii, for a cheap
+    #: per-sample pre-selection before the exact distances
+    seg_centers: np.ndarray | None = None
+    seg_radii: np.ndarray | None = None
+
+    def __post_init__(self) -> None:
+        if self.seg_centers is None:
+            G = self.types.shape[0]
+            xy = self.points[:, :2].astype(np.float64)
+            if G:
+                counts = np.diff(self.offsets)
+                mid = np.add.reduceat(xy, self.offsets[:-1], axis=0) / counts[:, None]
+                d = np.linalg.norm(xy - np.repeat(mid, counts, axis=0), axis=1)
+                rad = np.maximum.reduceat(d, self.offsets[:-1])
+            else:
+                mid, rad = np.zeros((0, 2)), np.zeros(0)
+            self.seg_centers, self.seg_radii = mid, rad
 
 
 def map_to_agent_frame(points: np.ndarray, center: np.ndarray, origin: np.ndarray, origin_z: float
@@ -322,17 +339,26 @@ def build_samples(scene: Scene, cfg: SampleConfig, segments: MapSegments | None 
         # map: nearest segments to a point `center_offset` ahead, within map_range of the agent
         origin = np.array([ox, oy, heading], np.float64)
         if segments.points.shape[0]:
-            local = map_to_agent_frame(segments.points, segments.center, origin, oz)
-            anchor = np.asarray(cfg.center_offset, np.float64)
-            d_anchor = np.linalg.norm(local[:, :2] - anchor, axis=-1)
-            d_agent = np.linalg.norm(local[:, :2], axis=-1)
-            seg_d = np.minimum.reduceat(d_anchor, segments.offsets[:-1])
-            seg_near = np.minimum.reduceat(d_agent, segments.offsets[:-1])
-            keep = np.flatnonzero(seg_near <= cfg.map_range)
-            keep = keep[np.argsort(seg_d[keep], kind="stable")][: cfg.max_polylines]
-            keep.sort()  # keep map order stable (input order) among the chosen
-            point_idx, moff = gather_segments(segments.offsets, keep)
-            mpts, mtypes = local[point_idx], segments.types[keep]
+            # candidates by bounding circle (cheap, per segment), exact distances on their points only
+            rel_agent = np.array([ox, oy]) - segments.center
+            near = np.linalg.norm(segments.seg_centers - rel_agent, axis=1) - segments.seg_radii
+            cand = np.flatnonzero(near <= cfg.map_range + 1e-3)
+            point_idx, cand_off = gather_segments(segments.offsets, cand)
+            local = map_to_agent_frame(segments.points[point_idx], segments.center, origin, oz)
+            ax, ay = cfg.center_offset
+            lx, ly = local[:, 0].astype(np.float64), local[:, 1].astype(np.float64)
+            starts = cand_off[:-1]
+            if cand.size:
+                seg_d = np.minimum.reduceat((lx - ax) ** 2 + (ly - ay) ** 2, starts)
+                seg_near = np.minimum.reduceat(lx ** 2 + ly ** 2, starts)
+            else:
+                seg_d = seg_near = np.zeros(0)
+            ok = np.flatnonzero(seg_near <= cfg.map_range ** 2)
+            chosen = ok[np.argsort(seg_d[ok], kind="stable")][: cfg.max_polylines]
+            chosen.sort()  # keep map order stable (input order) among the chosen
+            keep = cand[chosen]
+            sub_idx, moff = gather_segments(cand_off, chosen)
+            mpts, mtypes = local[sub_idx], segments.types[keep]
         else:
             keep = np.zeros(0, np.int64)
             mpts, moff, mtypes = np.zeros((0, 3), np.float32), np.zeros(1, np.int64), np.zeros(0, np.int8)
