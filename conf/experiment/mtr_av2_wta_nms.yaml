@@ -1,0 +1,17 @@
+# @package _global_
+# Vanilla MTR on AV2 (SPEC §3): 64 intention-point queries, WTA on the anchor nearest the GT endpoint
+# (not on predictions), NMS (2.5 m) from 64 to 6 modes at inference.
+defaults:
+  - base/mtr_av2
+  - override /model: mtr_nms
+  - override /loss: wta
+
+# 64 intention points per object type from the training split:
+#   python -m data_prep intention-points --cache data/av2/train --k 64 --output data/av2/intention_points_64.npz
+model:
+  intention_points: ${paths.data_dir}/av2/intention_points_64.npz
+  renormalize: true     # NMS scores over the kept 6 sum to 1; false = the paper's raw scores (its Brier)
+
+loss:
+  assign: anchor
+  cls_reduction: sum    # CE summed over the device batch, as MTR/UniTraj (SPEC §2, §6.9)

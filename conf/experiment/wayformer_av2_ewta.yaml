@@ -1,0 +1,10 @@
+# @package _global_
+# Wayformer + Evolving WTA on AV2 (paper baseline, reimplemented: SPEC §1).
+defaults:
+  - base/wayformer_av2
+  - override /loss: ewta
+
+loss:
+  stage_epochs: null  # 150 epochs split evenly into the stages n = 6, 3, 1
+  assign: ade
+  cls_reduction: mean

@@ -1,0 +1,13 @@
+# MTR's optimisation (SPEC §2): AdamW lr 1e-4, weight decay 0.01; lr x0.5 at epochs 44, 48, 56, 58,
+# floor 1e-6; gradient-norm clip 1000. Chosen by `model=mtr*` (train.yaml: `optim: ${model}`).
+optimizer:
+  _target_: torch.optim.AdamW
+  lr: 1.0e-4
+  weight_decay: 0.01
+scheduler:
+  _target_: unitraj_awta.optim.step_decay
+  milestones: [44, 48, 56, 58]
+  gamma: 0.5
+  min_lr: 1.0e-6
+interval: epoch          # scheduler.step() once per epoch, as the official code
+gradient_clip_val: 1000.0

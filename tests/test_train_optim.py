@@ -1,0 +1,69 @@
+"""Optimizer and LR schedule per model family from config (SPEC §2)."""
+
+from pathlib import Path
+
+import pytest
+import torch
+from hydra import compose, initialize_config_dir
+from hydra.utils import instantiate
+
+from unitraj_awta.optim import StepDecayFactor, step_decay
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def compose_train(overrides):
+    with initialize_config_dir(str(REPO / "conf"), version_base="1.3"):
+        return compose("train", [*overrides, "run_dir=/tmp/unused", "run_name=x"])
+
+
+def lrs(optim_cfg, epochs):
+    p = torch.nn.Parameter(torch.zeros(1))
+    opt = instantiate(optim_cfg.optimizer, params=[p])
+    sched = instantiate(optim_cfg.scheduler, optimizer=opt)
+    out = []
+    for _ in range(epochs):
+        out.append(opt.param_groups[0]["lr"])
+        opt.step()
+        sched.step()
+    return opt, out
+
+
+def test_mtr_step_decay():
+    cfg = compose_train(["model=mtr"])
+    assert cfg.trainer.gradient_clip_val == 1000
+    opt, lr = lrs(cfg.optim, 61)
+    assert isinstance(opt, torch.optim.AdamW) and opt.defaults["weight_decay"] == 0.01
+    assert lr[0] == lr[43] == pytest.approx(1e-4)
+    assert (lr[44], lr[48], lr[56], lr[58], lr[60]) == pytest.approx((5e-5, 2.5e-5, 1.25e-5, 6.25e-6, 6.25e-6))
+    assert StepDecayFactor([1, 2, 3], 0.1, 0.005)(10) == 0.005  # the floor
+
+
+def test_step_decay_floor_is_absolute_and_state_round_trips():
+    p = torch.nn.Parameter(torch.zeros(1))
+    opt = torch.optim.SGD([p], lr=1e-3)
+    sched = step_decay(opt, milestones=[1, 2, 3], gamma=0.1, min_lr=2e-6)
+    for _ in range(4):
+        opt.step()
+        sched.step()
+    assert opt.param_groups[0]["lr"] == pytest.approx(2e-6)
+    state = sched.state_dict()
+    torch.save(state, "/dev/null")  # picklable: resumable from a checkpoint
+    assert state["lr_lambdas"][0]["milestones"] == [1, 2, 3]
+
+
+def test_wayformer_one_cycle_over_epochs():
+    cfg = compose_train(["model=wayformer", "trainer.max_epochs=150"])
+    assert cfg.trainer.gradient_clip_val == 5 and cfg.optim.interval == "epoch"
+    opt, lr = lrs(cfg.optim, 150)
+    assert opt.defaults["eps"] == 1e-4
+    assert lr[0] == pytest.approx(2e-6)  # max_lr / div_factor
+    assert max(lr) == pytest.approx(2e-4, rel=1e-3) and lr.index(max(lr)) in (2, 3)  # pct_start 0.02 of 150
+    assert lr[-1] == pytest.approx(2e-7, rel=0.05)  # initial / final_div_factor
+
+
+def test_optim_follows_model_and_can_be_overridden():
+    assert compose_train(["model=mtr_tiny"]).optim.scheduler._target_ == "unitraj_awta.optim.step_decay"
+    assert compose_train(["model=mtr_nms"]).optim.optimizer.lr == 1e-4
+    assert compose_train(["model=wayformer_tiny"]).optim.scheduler._target_.endswith("OneCycleLR")
+    assert compose_train(["model=wayformer", "optim=mtr"]).optim.gradient_clip_val == 1000

@@ -1,0 +1,61 @@
+"""Resume is exact: 2 epochs straight == 1 epoch + resume from last.ckpt for the second (weights and
+temperature); and everything the module logs reaches the logger."""
+
+import csv
+from pathlib import Path
+
+import pytest
+import torch
+from hydra import compose, initialize_config_dir
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def fit(tmp: Path, name: str, *overrides: str) -> Path:
+    import train
+
+    run_dir = tmp / name
+    with initialize_config_dir(str(REPO / "conf"), version_base="1.3"):
+        cfg = compose("train", [
+            f"paths.data_dir={tmp / 'data'}", f"run_dir={run_dir}", f"run_name={name}", "logger=csv",
+            "data.synthetic.train_scenes=16", "data.synthetic.val_scenes=8", "data.batch_size=16",
+            "data.val_batch_size=32", "trainer.max_epochs=2", "trainer.num_sanity_val_steps=0",
+            "trainer.log_every_n_steps=1", "trainer.enable_progress_bar=false",
+            "trainer.enable_model_summary=false", "callbacks.plots=null",
+            # dropout on, so that a resume that replayed other random numbers would show
+            "model.dropout=0.2", *overrides])
+    train.train(cfg)
+    return run_dir
+
+
+def history(run: Path) -> list[dict]:
+    with (run / "history.csv").open() as f:
+        return list(csv.DictReader(f))
+
+
+def test_resume_matches_uninterrupted_run(tmp_path):
+    loss = "awta"
+    straight = fit(tmp_path, "straight", f"loss={loss}")
+    # the same run stopped after its first epoch (4 batches of 16), as if killed, then resumed
+    first = fit(tmp_path, "first", f"loss={loss}", "trainer.max_steps=4")
+    assert history(first)[-1]["epoch"] == "0"
+    resumed = fit(tmp_path, "resumed", f"loss={loss}", f"ckpt_path={first / 'checkpoints' / 'last.ckpt'}")
+
+    a = torch.load(straight / "checkpoints" / "last.ckpt", weights_only=True)
+    b = torch.load(resumed / "checkpoints" / "last.ckpt", weights_only=True)
+    assert a["epoch"] == b["epoch"] == 1 and a["global_step"] == b["global_step"] == 8
+    for key, value in a["state_dict"].items():
+        torch.testing.assert_close(b["state_dict"][key], value, rtol=1e-6, atol=1e-7, msg=key)
+    ha, hb = history(straight)[-1], history(resumed)[-1]
+    assert float(hb["temperature"]) == float(ha["temperature"]) == pytest.approx(10.0 * 0.834)
+    assert float(hb["lr"]) == pytest.approx(float(ha["lr"]), rel=1e-9)
+    assert float(hb["minFDE6"]) == pytest.approx(float(ha["minFDE6"]), rel=1e-6)
+
+    # what the module logs (conf/logger/csv.yaml -> <run>/csv/metrics.csv)
+    with (straight / "csv" / "metrics.csv").open() as f:
+        columns = next(csv.reader(f))
+    for key in ("train/loss_step", "train/loss_epoch", "train/reg_epoch", "train/cls_epoch", "train/temperature",
+                "train/lr", "train/effective_hypotheses", "train/effective_hypotheses_epoch",
+                "train/winner_share/00", "train/winner_share/05", "val/minADE6", "val/minFDE6", "val/miss_rate",
+                "val/brier_minFDE6", "val/loss"):
+        assert key in columns, key

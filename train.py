@@ -1,0 +1,116 @@
+"""Train a forecasting model: ``python train.py [group=option ...] [key=value ...]`` (conf/train.yaml).
+
+    python train.py                                   # synthetic split (created if missing), CPU, minutes
+    python train.py -m loss=awta loss.T0=5,10,20      # a sweep: one run folder per job
+    python train.py experiment=mtr_av2_awta           # a paper configuration
+    python train.py ckpt_path=RUN/checkpoints/last.ckpt   # resume exactly where RUN stopped
+
+Each run writes into its Hydra folder (``run_dir``): ``checkpoints/last.ckpt`` and the best by val minFDE6,
+``metrics.json`` (last validation), ``history.csv`` (one row per epoch), ``resolved_config.yaml``, ``plots/``
+and the logger's files.
+See docs/usage.md.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+import warnings
+from pathlib import Path
+
+import hydra
+import lightning as L
+from hydra.core.hydra_config import HydraConfig
+from hydra.types import RunMode
+from hydra.utils import instantiate
+from omegaconf import DictConfig, OmegaConf
+
+from unitraj_awta.module import ForecastModule
+
+log = logging.getLogger("train")
+
+# OneCycleLR stepped once per epoch is the paper's schedule (SPEC §2), not a mistake
+warnings.filterwarnings("ignore", message=r".*OneCycleLR. scheduler is using 'interval': 'epoch'.*")
+
+# the logger's run name: the job's overrides, or the job name when there are none
+OmegaConf.register_new_resolver("run_name_of", lambda overrides, name: overrides or name, replace=True)
+
+
+def build_logger(cfg: DictConfig):
+    """The configured Lightning logger, or False (``logger=none``)."""
+    if cfg.get("logger") is None:
+        return False
+    return instantiate(cfg.logger)
+
+
+def build_callbacks(cfg: DictConfig) -> list[L.Callback]:
+    return [instantiate(c) for c in (cfg.get("callbacks") or {}).values() if c is not None]
+
+
+def check_launch(cfg: DictConfig) -> None:
+    """Refuse a sweep whose jobs would use plain ``ddp`` without a cluster launcher.
+
+    Plain ddp starts ranks > 0 by re-executing the command line, which under ``-m`` would start the whole
+    sweep again in every process. SLURM (hydra/launcher=slurm) or torchrun start the ranks themselves.
+    """
+    if not HydraConfig.initialized() or HydraConfig.get().mode != RunMode.MULTIRUN:
+        return
+    strategy = str(cfg.trainer.get("strategy", "auto"))
+    devices = cfg.trainer.get("devices", 1)
+    many = (isinstance(devices, int) and devices > 1) or devices in ("auto", -1) or cfg.trainer.get("num_nodes", 1) > 1
+    external = "SLURM_NTASKS" in os.environ or "LOCAL_RANK" in os.environ
+    if strategy.startswith("ddp") and "spawn" not in strategy and "fork" not in strategy and many and not external:
+        raise SystemExit(
+            f"trainer.strategy={strategy} with several devices cannot run inside a local sweep (-m): its ranks "
+            "would re-run the whole sweep. Use hydra/launcher=slurm (one SLURM job per run), "
+            "trainer.strategy=ddp_spawn, or launch each run on its own.")
+
+
+def train(cfg: DictConfig) -> dict:
+    """Fit with `cfg` (a composed train.yaml); returns the final validation metrics (metrics.json)."""
+    os.environ.setdefault("WANDB_MODE", "offline")
+    check_launch(cfg)
+    run_dir = Path(cfg.run_dir)
+    run_dir.mkdir(parents=True, exist_ok=True)
+    L.seed_everything(int(cfg.seed), workers=True, verbose=False)
+
+    datamodule = instantiate(cfg.data)
+    module = ForecastModule.from_config(cfg)
+    logger = build_logger(cfg)
+    trainer = instantiate(cfg.trainer, logger=logger, callbacks=build_callbacks(cfg), default_root_dir=str(run_dir))
+    resolved = OmegaConf.to_container(cfg, resolve=True)
+    if trainer.is_global_zero:  # what this run really used (.hydra/config.yaml keeps the interpolations)
+        OmegaConf.save(resolved, run_dir / "resolved_config.yaml")
+    if logger:
+        logger.log_hyperparams(resolved)
+    try:
+        # weights_only: a resume checkpoint holds tensors and plain containers only
+        trainer.fit(module, datamodule=datamodule, ckpt_path=cfg.ckpt_path, weights_only=True)
+    finally:
+        _finish_logger(logger)
+    metrics_file = run_dir / "metrics.json"
+    metrics = json.loads(metrics_file.read_text()) if metrics_file.is_file() else {}
+    if trainer.is_global_zero:
+        log.info("run folder %s; final validation: %s", run_dir, metrics)
+    return metrics
+
+
+def _finish_logger(logger) -> None:
+    """Close the wandb run, so the next job of a sweep (same process) starts its own."""
+    if logger and type(logger).__name__ == "WandbLogger":
+        import wandb
+
+        if wandb.run is not None:
+            wandb.finish()
+
+
+@hydra.main(config_path="conf", config_name="train", version_base="1.3")
+def main(cfg: DictConfig) -> float | None:
+    metrics = train(cfg)
+    # the return value is what sweepers optimise
+    return metrics.get("minFDE6")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,308 @@
+"""`ForecastModule`: the LightningModule that trains a forecasting model with a WTA-family objective.
+
+It owns no data and no loop: Lightning runs the loop, DDP, precision and checkpointing; the model
+(`cfg.model`), the objective (`cfg.loss`) and the optimizer / schedule (`cfg.optim`) are
+`_target_`-instantiated from the composed config. The loss schedules (temperature, EWTA's n, DAC's
+depth) are computed from the trainer's progress at every step, so a resumed run is exact.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import random
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+import lightning as L
+import numpy as np
+import torch
+from hydra.utils import instantiate
+from lightning.pytorch.trainer.states import TrainerFn
+from omegaconf import DictConfig, OmegaConf
+from torch.utils.data import DistributedSampler, RandomSampler
+from torchmetrics import MeanMetric, Metric
+
+from unitraj_awta.data.batch import Batch
+from unitraj_awta.losses.objective import effective_hypotheses
+from unitraj_awta.losses.schedules import Progress
+from unitraj_awta.metrics import ForecastEvaluator
+
+Tensor = torch.Tensor
+
+SCHEDULE_KEYS = ("temperature", "top_n", "depth")
+LOSS_PART_KEYS = ("reg", "cls", "vel", "dense")
+
+
+def _plain(cfg: Any) -> Any:
+    """DictConfig -> plain resolved containers (what a weights_only checkpoint can hold)."""
+    if isinstance(cfg, DictConfig):
+        return OmegaConf.to_container(cfg, resolve=True)
+    return cfg
+
+
+def derived_seed(*parts: int) -> int:
+    """A 32-bit seed from integers (base seed, rank, epoch, batch...)."""
+    return int(np.random.SeedSequence([int(p) for p in parts]).generate_state(1)[0])
+
+
+def seed_all(seed: int) -> None:
+    random.seed(seed)
+    np.random.seed(seed)
+    torch.manual_seed(seed)
+
+
+class WinnerHistogram(Metric):
+    """[K] counts of the winning hypothesis over an epoch, summed across processes."""
+
+    full_state_update = False
+
+    def __init__(self, **kwargs) -> None:
+        super().__init__(**kwargs)
+        # K is known at the first update; every process sees the same model, hence the same K
+        self.add_state("counts", default=torch.zeros(0, dtype=torch.long), dist_reduce_fx="sum")
+
+    def update(self, hist: Tensor) -> None:
+        hist = hist.detach().long()
+        if self.counts.numel() == 0:
+            self.counts = torch.zeros_like(hist)
+        self.counts += hist
+
+    def compute(self) -> Tensor:
+        return self.counts
+
+
+class ForecastModule(L.LightningModule):
+    """Model + multi-hypothesis objective + optimizer from config.
+
+    Args:
+        model: config of the model (``_target_`` ...); forward(Batch) -> Prediction, select_modes(pred, k).
+        loss: config of a `MultiHypothesisLoss`; called as ``loss(pred, batch, progress)``.
+        optim: ``{optimizer: {_target_...}, scheduler: {_target_...} | None, interval: epoch|step,
+            gradient_clip_val}``; the optimizer gets ``params=``, the scheduler ``optimizer=``.
+        num_modes: hypotheses kept by ``model.select_modes`` for the metrics (6).
+        miss_threshold: metres.
+        breakdowns: validation metrics also per object type / trajectory type / Kalman bucket.
+        seed: base seed of the per-epoch shuffling and per-step reseeding.
+        data: the data config of the run, kept in the checkpoint for evaluate.py and plots (unused here).
+    """
+
+    def __init__(self, model: Mapping, loss: Mapping, optim: Mapping, num_modes: int = 6,
+                 miss_threshold: float = 2.0, breakdowns: bool = False, seed: int = 0,
+                 data: Mapping | None = None) -> None:
+        super().__init__()
+        model, loss, optim, data = _plain(model), _plain(loss), _plain(optim), _plain(data)
+        # plain containers only, so checkpoints load with weights_only=True
+        self.save_hyperparameters({"model": model, "loss": loss, "optim": optim, "num_modes": num_modes,
+                                   "miss_threshold": miss_threshold, "breakdowns": breakdowns, "seed": seed,
+                                   "data": data})
+        self.model = instantiate(model)
+        self.loss_fn = instantiate(loss)
+        self.evaluator = ForecastEvaluator(num_modes, miss_threshold, breakdowns)
+        self.val_loss = MeanMetric()
+        self.train_loss = MeanMetric()
+        self.winners = WinnerHistogram()
+        #: overall (and breakdown) metrics of the last validation epoch, float64 values, synced across ranks
+        self.last_val_metrics: dict[str, float] = {}
+        #: train loss mean, schedule values and lr of the epoch just validated (for history.csv)
+        self.epoch_summary: dict[str, float] = {}
+        self._schedule: dict[str, float] = {}
+        self._lr = float("nan")
+
+    @classmethod
+    def from_config(cls, cfg: DictConfig) -> ForecastModule:
+        """Build from a composed ``train.yaml`` config."""
+        return cls(model=cfg.model, loss=cfg.loss, optim=cfg.optim, data=cfg.data, seed=int(cfg.seed),
+                   **_plain(cfg.module))
+
+    # ---------------------------------------------------------------- progress handed to the schedules
+    def progress(self, batch_idx: int = 0) -> Progress:
+        """Where training is: completed epochs, optimizer steps, fraction of this epoch, planned epochs."""
+        trainer = self._trainer
+        if trainer is None:
+            return Progress(epoch=0, step=0)
+        n = trainer.num_training_batches
+        fraction = batch_idx / n if isinstance(n, (int, float)) and math.isfinite(n) and n > 0 else 0.0
+        max_epochs = trainer.max_epochs if trainer.max_epochs is not None and trainer.max_epochs > 0 else None
+        return Progress(epoch=self.current_epoch, step=self.global_step, epoch_fraction=fraction,
+                        max_epochs=max_epochs)
+
+    def setup(self, stage: str) -> None:
+        # ddp_spawn on CPU hands the module to its processes in shared memory; Lightning un-shares the
+        # parameters and buffers but not metric states, which every process would then add into at once.
+        # reset() gives each process fresh state tensors of its own.
+        for m in self.modules():
+            if isinstance(m, Metric):
+                m.reset()
+
+    # ---------------------------------------------------------------- training
+    def forward(self, batch: Batch):
+        return self.model(batch)
+
+    # Randomness is re-derived from (seed, rank, epoch, batch) instead of flowing on from earlier draws,
+    # so a run resumed from a checkpoint shuffles and drops out exactly as the uninterrupted run.
+    def on_train_epoch_start(self) -> None:
+        sampler = getattr(self.trainer.train_dataloader, "sampler", None)
+        if isinstance(sampler, RandomSampler):  # DistributedSampler shuffles by (seed, epoch) itself
+            sampler.generator = torch.Generator().manual_seed(derived_seed(self.hparams.seed, self.current_epoch))
+
+    def on_train_batch_start(self, batch: Batch, batch_idx: int) -> None:
+        seed_all(derived_seed(self.hparams.seed, self.global_rank, self.current_epoch, batch_idx))
+
+    def training_step(self, batch: Batch, batch_idx: int) -> Tensor:
+        pred = self.model(batch)
+        loss, parts = self.loss_fn(pred, batch, self.progress(batch_idx))
+        B = batch.batch_size
+        self.log("train/loss", loss.detach(), on_step=True, on_epoch=True, prog_bar=True, batch_size=B)
+        for key in LOSS_PART_KEYS:
+            if key in parts:
+                self.log(f"train/{key}", parts[key], on_step=True, on_epoch=True, batch_size=B)
+        for key in SCHEDULE_KEYS:
+            if key in parts:
+                self._schedule[key] = float(parts[key])
+                self.log(f"train/{key}", float(parts[key]), on_step=True, on_epoch=False, batch_size=B)
+        self.log("train/effective_hypotheses", parts["effective_hypotheses"], on_step=True, on_epoch=False,
+                 batch_size=B)
+        self._lr = self.current_lr()  # the lr of this step (epoch schedulers step before validation)
+        self.log("train/lr", self._lr, on_step=True, on_epoch=False, batch_size=B)
+        self.winners.update(parts["winner_hist"])
+        self.train_loss.update(loss.detach())
+        return loss
+
+    def current_lr(self) -> float:
+        return float(self.trainer.optimizers[0].param_groups[0]["lr"])
+
+    def on_train_epoch_end(self) -> None:
+        hist = self.winners.compute()  # collective under DDP: every rank calls it
+        self.winners.reset()
+        self.train_loss.reset()
+        if hist.numel() == 0 or int(hist.sum()) == 0:
+            return
+        # values already reduced over all processes: log them from rank 0 only
+        self.log("train/effective_hypotheses_epoch", effective_hypotheses(hist), rank_zero_only=True)
+        shares = hist.double() / hist.sum()
+        for k, share in enumerate(shares.tolist()):
+            self.log(f"train/winner_share/{k:02d}", share, rank_zero_only=True)
+
+    # ---------------------------------------------------------------- validation
+    def kept_rows(self, batch_idx: int, batch_size: int, dataloader_idx: int = 0) -> Tensor:
+        """[B] bool: False for the samples a DistributedSampler repeats to even out the ranks.
+
+        DistributedSampler (and Lightning's wrappers) give rank r the global positions r, r + W, r + 2W, ...
+        of a list padded with repeats beyond len(dataset); those positions are the repeats.
+        """
+        keep = torch.ones(batch_size, dtype=torch.bool, device=self.device)
+        loaders = self.trainer.val_dataloaders
+        loader = loaders[dataloader_idx] if isinstance(loaders, (list, tuple)) else loaders
+        sampler = getattr(loader, "sampler", None)
+        if not isinstance(sampler, DistributedSampler) or getattr(loader, "batch_size", None) is None:
+            return keep
+        local = batch_idx * loader.batch_size + torch.arange(batch_size, device=self.device)
+        return sampler.rank + sampler.num_replicas * local < len(sampler.dataset)
+
+    def validation_step(self, batch: Batch, batch_idx: int) -> dict[str, Any]:
+        pred = self.model(batch)
+        keep = self.kept_rows(batch_idx, batch.batch_size)
+        if self.trainer.state.fn == TrainerFn.FITTING:
+            loss, _ = self.loss_fn(pred, batch, self.progress())
+            self.val_loss.update(loss.detach(), weight=keep.sum().to(loss.dtype))
+        sel = self.model.select_modes(pred, k=self.hparams.num_modes)
+        trajs = sel.trajs[..., 0:2].float()
+        probs = sel.probabilities().float()
+        values = self.evaluator.update(trajs, probs, batch, keep)
+        return {"trajs": trajs.detach(), "probs": probs.detach(), "keep": keep, "values": values}
+
+    def on_validation_epoch_end(self) -> None:
+        results = self.evaluator.compute()  # reduced over processes (sums and counts)
+        self.evaluator.reset()
+        if self.trainer.state.fn == TrainerFn.FITTING:
+            results["loss"] = float(self.val_loss.compute()) if self.val_loss.update_count else float("nan")
+            self.val_loss.reset()
+            if not self.trainer.sanity_checking:
+                train_loss = float(self.train_loss.compute()) if self.train_loss.update_count else float("nan")
+                self.epoch_summary = {"train_loss": train_loss, "lr": self._lr, **self._schedule}
+        self.last_val_metrics = results
+        for key, value in results.items():
+            # identical on every rank already; every rank logs so that ModelCheckpoint sees the monitor
+            self.log(f"val/{key}", value, sync_dist=False)
+
+    # ---------------------------------------------------------------- optimisation
+    def configure_optimizers(self) -> dict[str, Any]:
+        optim = self.hparams.optim
+        optimizer = instantiate(optim["optimizer"], params=list(self.parameters()))
+        out: dict[str, Any] = {"optimizer": optimizer}
+        if optim.get("scheduler"):
+            scheduler = instantiate(optim["scheduler"], optimizer=optimizer)
+            out["lr_scheduler"] = {"scheduler": scheduler, "interval": optim.get("interval", "epoch"),
+                                   "frequency": 1}
+        return out
+
+
+def load_module(ckpt_path: str | Path, map_location: str | torch.device = "cpu", **overrides) -> ForecastModule:
+    """A `ForecastModule` rebuilt from a checkpoint's hyper-parameters and weights (weights_only load)."""
+    return ForecastModule.load_from_checkpoint(str(ckpt_path), map_location=map_location, weights_only=True,
+                                               **overrides)
+
+
+def datamodule_for(module: ForecastModule, overrides: Mapping[str, Any] | None = None) -> L.LightningDataModule:
+    """The datamodule of the run a checkpoint came from, with `overrides` (non-None values) merged into
+    its data config, e.g. ``{"val_dir": "data/av2/val", "val_batch_size": 64}``. With an explicit
+    ``val_dir`` no synthetic split is generated."""
+    cfg = dict(module.hparams.data or {})
+    if not cfg:
+        raise ValueError("the checkpoint holds no data config; pass a full data config instead")
+    overrides = {k: v for k, v in (overrides or {}).items() if v is not None}
+    if overrides.get("val_dir"):
+        overrides.setdefault("synthetic", None)  # an explicit cache: never generate one
+    cfg.update(overrides)
+    return instantiate(cfg)
+
+
+class MetricsFileWriter(L.Callback):
+    """Writes ``metrics.json`` (the last validation's metrics, DESIGN.md keys) and appends one row per
+    validation epoch to ``history.csv`` in the run directory. Rank zero only; skips the sanity check.
+
+    metrics.json: ``minADE6``, ``minFDE6``, ``miss_rate``, ``brier_minFDE6`` (+ wADE6, wFDE6, loss, count),
+    ``epoch`` (0-based index of the validated epoch) and ``global_step``.
+    """
+
+    def __init__(self, run_dir: str | Path, filename: str = "metrics.json", history: str = "history.csv") -> None:
+        self.run_dir = Path(run_dir)
+        self.filename, self.history = filename, history
+
+    def on_validation_end(self, trainer: L.Trainer, pl_module: ForecastModule) -> None:
+        if trainer.sanity_checking or not trainer.is_global_zero or trainer.state.fn != TrainerFn.FITTING:
+            return
+        metrics = {k: v for k, v in pl_module.last_val_metrics.items() if "/" not in k}
+        record = {**metrics, "epoch": int(trainer.current_epoch), "global_step": int(trainer.global_step)}
+        self.run_dir.mkdir(parents=True, exist_ok=True)
+        tmp = self.run_dir / (self.filename + ".tmp")
+        tmp.write_text(json.dumps(record, indent=2, sort_keys=True) + "\n")
+        tmp.replace(self.run_dir / self.filename)
+        row = {**record, **pl_module.epoch_summary}
+        path = self.run_dir / self.history
+        fields = list(row)
+        if path.is_file():
+            with path.open() as f:
+                header = next(csv.reader(f), [])
+            fields = header + [k for k in row if k not in header]
+            if fields != header:  # a new column (e.g. a schedule value): rewrite with the wider header
+                rows = read_history(path)
+                with path.open("w", newline="") as f:
+                    w = csv.DictWriter(f, fieldnames=fields)
+                    w.writeheader()
+                    w.writerows(rows)
+        new = not path.is_file()
+        with path.open("a", newline="") as f:
+            w = csv.DictWriter(f, fieldnames=fields)
+            if new:
+                w.writeheader()
+            w.writerow(row)
+
+
+def read_history(path: str | Path) -> list[dict[str, float]]:
+    """Rows of a ``history.csv`` as floats (empty cells -> NaN)."""
+    with Path(path).open() as f:
+        return [{k: float(v) if v not in ("", None) else float("nan") for k, v in r.items()} for r in csv.DictReader(f)]
