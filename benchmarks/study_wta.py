@@ -216,9 +216,12 @@ def cmd_report(args: argparse.Namespace) -> int:
 
 def _scene_grid(plt, pair, model: str, path: Path, n: int = 4) -> None:
     """Rows: WTA, aWTA; columns: the same validation samples (rare branches first)."""
-    from unitraj_awta.data.dataset import SampleDataset, collate_samples
+    from unitraj_awta.data.dataset import collate_samples
+    from unitraj_awta.module import datamodule_for, load_module
 
-    ds = SampleDataset(str(DATA / "synthetic_s0" / "val"))
+    dm = datamodule_for(load_module(run_dir(model, "wta", 0) / "checkpoints" / "last.ckpt"), {"synthetic": None})
+    dm.setup("validate")
+    ds = dm.datasets["val"]
     ev0 = pair[0][1]
     order = np.argsort(-ev0["label"], kind="stable")[:n]
     fig, axes = plt.subplots(2, n, figsize=(4 * n, 8), squeeze=False)

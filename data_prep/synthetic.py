@@ -128,11 +128,12 @@ def _speed_profile(rng: np.random.Generator, profile: str, v0: float) -> np.ndar
     t = (np.arange(NUM_FRAMES) - CURRENT) * DT
     v = np.full(NUM_FRAMES, v0)
     fut = t > 0
+    # near-discrete profiles: the modes of the future are distinct, so MissRate@2m can be earned
     if profile == "accelerate":
-        a = rng.uniform(0.8, 2.0)
+        a = float(np.clip(rng.normal(1.5, 0.1), 1.2, 1.8))
         v[fut] = np.minimum(v0 + a * t[fut], v0 + 7.0)
     elif profile == "brake":
-        a = rng.uniform(1.5, 3.5)
+        a = float(np.clip(rng.normal(2.5, 0.15), 2.0, 3.0))
         v[fut] = np.maximum(v0 - a * t[fut], 0.0)
     return v
 

@@ -70,7 +70,7 @@ def test_evaluate_reproduces_the_final_validation(trained, tmp_path):
     out, preds = tmp_path / "eval.json", tmp_path / "preds.npz"
     with initialize_config_dir(str(REPO / "conf"), version_base="1.3"):
         cfg = compose("evaluate", [f"ckpt_path={run / 'checkpoints' / 'last.ckpt'}", f"output={out}",
-                                   f"data.val_dir={data / 'synthetic_s0' / 'val'}",
+                                   f"data.val_dir={next(data.glob('synthetic_s0_*')) / 'val'}",
                                    "save_predictions=true", f"predictions={preds}",
                                    "trainer.enable_progress_bar=false"])
     evaluate.evaluate(cfg)

@@ -29,7 +29,7 @@ def test_ddp_spawn_metrics_equal_single_process(tmp_path):
         cwd=REPO, env=env, capture_output=True, text=True, timeout=900)
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-6000:]
     ddp = json.loads((run / "metrics.json").read_text())
-    val_dir = tmp_path / "data" / "synthetic_s0" / "val"
+    val_dir = next((tmp_path / "data").glob("synthetic_s0_*")) / "val"
     n_val = len(CacheReader(val_dir))
     assert n_val % 2 == 1, "the check needs an odd number of validation samples"
     assert ddp["count"] == n_val

@@ -1,8 +1,10 @@
 # Synthetic multimodal intersections (data_prep/synthetic.py); created on first use if missing.
 _target_: unitraj_awta.data.datamodule.ForecastDataModule
 name: synthetic
-train_dir: ${paths.data_dir}/synthetic_s${data.synthetic.seed}/train
-val_dir: ${paths.data_dir}/synthetic_s${data.synthetic.seed}/val
+# the folder names the split and the sample sizes, so different settings never share a cache
+split_name: synthetic_s${data.synthetic.seed}_n${data.synthetic.train_scenes}_${data.synthetic.val_scenes}_a${data.sample.max_agents}_m${data.sample.max_polylines}_p${data.sample.max_points}
+train_dir: ${paths.data_dir}/${data.split_name}/train
+val_dir: ${paths.data_dir}/${data.split_name}/val
 test_dir: null
 synthetic:
   train_scenes: 600

@@ -26,7 +26,14 @@ def ensure_synthetic_split(cache_dir: str | Path, num_scenes: int, seed: int, cf
     if manifest.is_file():
         import json
 
-        if json.loads(manifest.read_text()).get("complete"):
+        found = json.loads(manifest.read_text())
+        args = found.get("source_args", {})
+        if (found.get("source") != "synthetic" or args.get("num_scenes") != num_scenes
+                or args.get("seed") != seed):
+            raise ValueError(f"{cache_dir} holds another split ({found.get('source')}, "
+                             f"num_scenes={args.get('num_scenes')}, seed={args.get('seed')}); asked for "
+                             f"num_scenes={num_scenes}, seed={seed}: use another data dir or delete it")
+        if found.get("complete"):
             return
     log.info("creating synthetic split %s (%d scenes, seed %d)", cache_dir, num_scenes, seed)
     run_pipeline(SyntheticSource(num_scenes, seed=seed), cache_dir, cfg, workers=workers, progress=False,
