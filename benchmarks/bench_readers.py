@@ -4,7 +4,8 @@
 
 AV2 and WOMD run on synthetic scenes of realistic size (~80 tracks, ~300 polylines) exported with
 `data_prep/writers.py`; ScenarioNet runs on the two real nuScenes scenes in ../shared/data, read
-repeatedly (there is no ScenarioNet writer). Timing is in-process on one core (workers=1).
+repeatedly (there is no ScenarioNet writer). Timing is this process's CPU time on one core (workers=1), which a busy machine disturbs
+less than wall time.
 Writes benchmarks/results/readers.json and prints a markdown table.
 """
 
@@ -50,15 +51,15 @@ def _time_source(source, cfg: SampleConfig, repeat: int = 1) -> tuple[float, flo
     items = source.work_items()
     for _ in range(repeat):
         for item in items:
-            t0 = time.perf_counter()
+            t0 = time.process_time()
             got = list(source.read(item))
-            read_s += time.perf_counter() - t0
+            read_s += time.process_time() - t0
             for scene in got:
                 if not hasattr(scene, "positions"):
                     continue
-                t0 = time.perf_counter()
+                t0 = time.process_time()
                 samples += len(build_samples(scene, cfg)[0])
-                build_s += time.perf_counter() - t0
+                build_s += time.process_time() - t0
                 scenes += 1
     return read_s, build_s, scenes, samples
 

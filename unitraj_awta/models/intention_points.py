@@ -74,8 +74,9 @@ def derive_six(points64: np.ndarray) -> np.ndarray:
 
 
 def save_intention_points(path: str | os.PathLike, points: dict[str, np.ndarray]) -> None:
-    """Write {type name: [k, 2]} as an npz."""
-    np.savez(path, **{name: np.asarray(p, dtype=np.float32) for name, p in points.items()})
+    """Write {type name: [k, 2]} as an npz at exactly `path` (np.savez would append ".npz" to a name)."""
+    with open(path, "wb") as f:
+        np.savez(f, **{name: np.asarray(p, dtype=np.float32) for name, p in points.items()})
 
 
 def load_intention_points(path: str | os.PathLike) -> dict[str, np.ndarray]:

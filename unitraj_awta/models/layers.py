@@ -1,4 +1,4 @@
-"""Building blocks shared by the models: MLPs, masked pooling, sine position embedding, attention.
+"""Building blocks shared by the models: MLPs, sine position embedding, attention, polyline PointNet.
 
 Conventions: masks are bool with True = valid; attention masks are [B, Q, S] (or broadcastable
 [B, 1, S]) with True = the query may attend to that key. Nothing here calls `.cuda()`: device and
@@ -8,6 +8,7 @@ dtype follow the inputs, and everything works under bf16 autocast.
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import torch
 import torch.nn.functional as F
@@ -35,14 +36,6 @@ def mlp(dims: list[int], norm: bool = True, final_act: bool = False) -> nn.Seque
     return nn.Sequential(*layers)
 
 
-def masked_max(x: Tensor, mask: Tensor, dim: int) -> Tensor:
-    """Max over `dim` of x [..., P, C] where mask [..., P] is True; 0 where no entry is valid."""
-    neg = torch.finfo(x.dtype).min
-    filled = x.masked_fill(~mask.unsqueeze(-1), neg)
-    pooled = filled.amax(dim=dim)
-    return pooled * mask.any(dim=dim).unsqueeze(-1).to(pooled.dtype)
-
-
 def sine_embedding(pos: Tensor, dim: int, temperature: float = 10000.0) -> Tensor:
     """Sine/cosine embedding of 2-D positions (metres), as DAB-DETR / MTR.
 
@@ -62,22 +55,42 @@ def sine_embedding(pos: Tensor, dim: int, temperature: float = 10000.0) -> Tenso
     return emb.flatten(-2)
 
 
-def attend(q: Tensor, k: Tensor, v: Tensor, mask: Tensor | None = None, dropout_p: float = 0.0) -> Tensor:
+class AttentionMask(NamedTuple):
+    """A boolean attention mask prepared once for `attend` (reuse it across layers).
+
+    bias: [B, 1, Q|1, S] additive, 0 where allowed and -inf elsewhere; rows without any allowed key are
+        all 0 (they would give NaN) and are zeroed afterwards through `has_key`.
+    has_key: [B, 1, Q|1, 1], 1 where the query has at least one key, else 0.
+    """
+
+    bias: Tensor
+    has_key: Tensor
+
+
+def attention_mask(mask: Tensor, dtype: torch.dtype = torch.float32) -> AttentionMask:
+    """mask [B, Q|1, S] bool (True = may attend) -> `AttentionMask` in `dtype`."""
+    has_key = mask.any(-1, keepdim=True)
+    allowed = mask | ~has_key
+    bias = torch.zeros(allowed.shape, dtype=dtype, device=mask.device).masked_fill_(~allowed, float("-inf"))
+    return AttentionMask(bias.unsqueeze(1), has_key.unsqueeze(1).to(dtype))
+
+
+def attend(q: Tensor, k: Tensor, v: Tensor, mask: Tensor | AttentionMask | None = None,
+           dropout_p: float = 0.0) -> Tensor:
     """Scaled dot-product attention with a boolean mask and no NaN for queries without any key.
 
     Args:
         q: [B, H, Q, E]; k: [B, H, S, E]; v: [B, H, S, Ev].
-        mask: [B, Q, S] or [B, 1, S] bool, True = may attend; None = all keys.
+        mask: [B, Q, S] or [B, 1, S] bool (True = may attend), or an `AttentionMask`; None = all keys.
     Returns:
         [B, H, Q, Ev]; rows whose mask is all False are 0.
     """
     if mask is None:
         return F.scaled_dot_product_attention(q, k, v, dropout_p=dropout_p)
-    has_key = mask.any(-1, keepdim=True)  # [B, Q|1, 1]
-    # an all-False row would give NaN (0/0): let it attend everywhere, then zero its output
-    safe = (mask | ~has_key).unsqueeze(1)
-    out = F.scaled_dot_product_attention(q, k, v, attn_mask=safe, dropout_p=dropout_p)
-    return out * has_key.unsqueeze(1).to(out.dtype)
+    if not isinstance(mask, AttentionMask):
+        mask = attention_mask(mask, q.dtype)
+    out = F.scaled_dot_product_attention(q, k, v, attn_mask=mask.bias.to(q.dtype), dropout_p=dropout_p)
+    return out * mask.has_key.to(out.dtype)
 
 
 def split_heads(x: Tensor, num_heads: int) -> Tensor:
@@ -111,8 +124,9 @@ class MultiHeadAttention(nn.Module):
         self.v_proj = nn.Linear(kv_dim, dim)
         self.out_proj = nn.Linear(dim, dim)
 
-    def forward(self, query: Tensor, key: Tensor, value: Tensor, mask: Tensor | None = None) -> Tensor:
-        """query [B, Q, dim], key / value [B, S, kv_dim], mask [B, Q|1, S] -> [B, Q, dim]."""
+    def forward(self, query: Tensor, key: Tensor, value: Tensor,
+                mask: Tensor | AttentionMask | None = None) -> Tensor:
+        """query [B, Q, dim], key / value [B, S, kv_dim], mask [B, Q|1, S] bool or prepared -> [B, Q, dim]."""
         h = self.num_heads
         q = split_heads(self.q_proj(query), h)
         k = split_heads(self.k_proj(key), h)
@@ -122,18 +136,27 @@ class MultiHeadAttention(nn.Module):
 
 
 class FeedForward(nn.Sequential):
-    """Linear -> activation -> dropout -> Linear."""
+    """Linear -> activation ("relu" | "gelu") -> Linear (dropout, if any, belongs to the residual branch)."""
 
-    def __init__(self, dim: int, hidden: int, dropout: float = 0.0, activation: str = "gelu"):
+    def __init__(self, dim: int, hidden: int, activation: str = "relu"):
+        if activation not in ("relu", "gelu"):
+            raise ValueError(f"activation must be relu or gelu, got {activation!r}")
         act = nn.GELU() if activation == "gelu" else nn.ReLU(inplace=True)
-        super().__init__(nn.Linear(dim, hidden), act, nn.Dropout(dropout), nn.Linear(hidden, dim))
+        super().__init__(nn.Linear(dim, hidden), act, nn.Linear(hidden, dim))
+
+
+def segment_max(x: Tensor, segment: Tensor, num_segments: int) -> Tensor:
+    """Max of the rows of x [n, C] per segment id [n] -> [num_segments, C]; 0 for empty segments."""
+    out = x.new_zeros(num_segments, x.shape[1])
+    return out.scatter_reduce(0, segment[:, None].expand_as(x), x, reduce="amax", include_self=False)
 
 
 class PolylineEncoder(nn.Module):
     """PointNet over the points of each polyline (MTR's polyline encoder).
 
     Per-point MLP, max-pool, concatenate the pooled feature to every point, second per-point MLP,
-    max-pool, output MLP. Invalid points never reach a pooled value, so their content is irrelevant.
+    max-pool, output MLP. Only the valid points are computed (padding is often most of a batch), so
+    padded content never matters and costs nothing.
 
     Args:
         in_dim: per-point input width; hidden: per-point width; num_layers: per-point layers in total,
@@ -150,9 +173,13 @@ class PolylineEncoder(nn.Module):
 
     def forward(self, x: Tensor, mask: Tensor) -> Tensor:
         """x [B, M, P, C], mask [B, M, P] -> [B, M, out_dim], zero for polylines without valid points."""
-        h = self.pre(x)
-        pooled = masked_max(h, mask, dim=2)
-        h = torch.cat([h, pooled.unsqueeze(2).expand_as(h)], dim=-1)
-        h = masked_max(self.post(h), mask, dim=2)
-        valid = mask.any(-1, keepdim=True)
-        return self.out(h) * valid.to(h.dtype)
+        B, M, P, C = x.shape
+        flat = mask.reshape(-1)
+        point_idx = flat.nonzero().squeeze(1)
+        segment = torch.div(point_idx, P, rounding_mode="floor")  # polyline id of every valid point
+        h = self.pre(x.reshape(-1, C).index_select(0, point_idx))  # [n_valid, hidden]
+        pooled = segment_max(h, segment, B * M)
+        h = self.post(torch.cat([h, pooled.index_select(0, segment)], dim=-1))
+        feat = segment_max(h, segment, B * M)
+        valid = mask.reshape(B * M, P).any(-1, keepdim=True)
+        return (self.out(feat) * valid.to(feat.dtype)).view(B, M, -1)

@@ -29,13 +29,13 @@ Tensor = torch.Tensor
 class CrossBlock(nn.Module):
     """Pre-norm cross-attention block: x attends to a memory, then a feed-forward."""
 
-    def __init__(self, dim: int, num_heads: int, ff_dim: int, dropout: float):
+    def __init__(self, dim: int, num_heads: int, ff_dim: int, dropout: float, activation: str = "relu"):
         super().__init__()
         self.norm_q = nn.LayerNorm(dim)
         self.norm_kv = nn.LayerNorm(dim)
-        self.attn = MultiHeadAttention(dim, num_heads, dropout=dropout)
+        self.attn = MultiHeadAttention(dim, num_heads)
         self.norm_ff = nn.LayerNorm(dim)
-        self.ff = FeedForward(dim, ff_dim, dropout)
+        self.ff = FeedForward(dim, ff_dim, activation)
         self.drop = nn.Dropout(dropout)
 
     def forward(self, x: Tensor, memory: Tensor, mask: Tensor | None = None) -> Tensor:
@@ -48,12 +48,12 @@ class CrossBlock(nn.Module):
 class SelfBlock(nn.Module):
     """Pre-norm self-attention block."""
 
-    def __init__(self, dim: int, num_heads: int, ff_dim: int, dropout: float):
+    def __init__(self, dim: int, num_heads: int, ff_dim: int, dropout: float, activation: str = "relu"):
         super().__init__()
         self.norm = nn.LayerNorm(dim)
-        self.attn = MultiHeadAttention(dim, num_heads, dropout=dropout)
+        self.attn = MultiHeadAttention(dim, num_heads)
         self.norm_ff = nn.LayerNorm(dim)
-        self.ff = FeedForward(dim, ff_dim, dropout)
+        self.ff = FeedForward(dim, ff_dim, activation)
         self.drop = nn.Dropout(dropout)
 
     def forward(self, x: Tensor) -> Tensor:
@@ -66,11 +66,11 @@ class SelfBlock(nn.Module):
 class DecoderBlock(nn.Module):
     """Mode queries: self-attention among queries, cross-attention to the latents, feed-forward."""
 
-    def __init__(self, dim: int, num_heads: int, ff_dim: int, dropout: float):
+    def __init__(self, dim: int, num_heads: int, ff_dim: int, dropout: float, activation: str = "relu"):
         super().__init__()
         self.self_block_norm = nn.LayerNorm(dim)
-        self.self_attn = MultiHeadAttention(dim, num_heads, dropout=dropout)
-        self.cross = CrossBlock(dim, num_heads, ff_dim, dropout)
+        self.self_attn = MultiHeadAttention(dim, num_heads)
+        self.cross = CrossBlock(dim, num_heads, ff_dim, dropout, activation)
         self.drop = nn.Dropout(dropout)
 
     def forward(self, q: Tensor, latents: Tensor) -> Tensor:
@@ -94,14 +94,16 @@ class Wayformer(nn.Module):
         num_queries: learned mode queries; num_modes: how many of them are decoded (the first ones).
         map_hidden, map_layers: PointNet width / per-point layers of the polyline encoder.
         head_hidden: hidden width of the trajectory head.
-        dropout: in attention and feed-forward; query_init_scale: std of the query initialisation.
+        dropout: on every residual branch (not on attention weights, which would force the unfused
+            attention kernel); activation: "relu" (half the saved activations of
+            "gelu") or "gelu"; query_init_scale: std of the query initialisation.
     """
 
     def __init__(self, agent_feat_dim: int, map_feat_dim: int, past_len: int, future_len: int,
                  d_model: int = 256, num_heads: int = 4, ff_dim: int = 1024, num_latents: int = 192,
                  num_encoder_layers: int = 7, num_decoder_layers: int = 8, num_queries: int = 64,
                  num_modes: int = 6, map_hidden: int = 64, map_layers: int = 3, head_hidden: int = 512,
-                 dropout: float = 0.1, query_init_scale: float = 0.1):
+                 dropout: float = 0.1, activation: str = "relu", query_init_scale: float = 0.1):
         super().__init__()
         if num_modes > num_queries:
             raise ValueError(f"num_modes={num_modes} > num_queries={num_queries}")
@@ -114,12 +116,12 @@ class Wayformer(nn.Module):
         self.map_encoder = PolylineEncoder(map_feat_dim, map_hidden, map_layers, 1, d)
         self.kind_embed = nn.Parameter(torch.zeros(2, d))  # 0 agent token, 1 map token
         self.latents = nn.Parameter(torch.randn(num_latents, d) * 0.02)
-        self.encoder_in = CrossBlock(d, num_heads, ff_dim, dropout)
-        self.encoder = nn.ModuleList(SelfBlock(d, num_heads, ff_dim, dropout)
+        self.encoder_in = CrossBlock(d, num_heads, ff_dim, dropout, activation)
+        self.encoder = nn.ModuleList(SelfBlock(d, num_heads, ff_dim, dropout, activation)
                                      for _ in range(num_encoder_layers))
         self.encoder_norm = nn.LayerNorm(d)
         self.queries = nn.Parameter(torch.randn(num_queries, d) * query_init_scale)
-        self.decoder = nn.ModuleList(DecoderBlock(d, num_heads, ff_dim, dropout)
+        self.decoder = nn.ModuleList(DecoderBlock(d, num_heads, ff_dim, dropout, activation)
                                      for _ in range(num_decoder_layers))
         self.decoder_norm = nn.LayerNorm(d)
         self.traj_head = mlp([d, head_hidden, future_len * 5])

@@ -1,0 +1,30 @@
+# Vanilla MTR (WTA + NMS baseline, SPEC §3): 64 queries, one per intention point, NMS to 6 at 2.5 m.
+_target_: unitraj_awta.models.mtr.MTR
+agent_feat_dim: ${data.agent_feat_dim}
+map_feat_dim: ${data.map_feat_dim}
+past_len: ${data.past_len}
+future_len: ${data.future_len}
+# required: `python -m data_prep intention-points --cache DIR --k 64 --output FILE`
+intention_points: null
+num_queries: 64
+d_encoder: 256
+encoder_layers: 6
+encoder_heads: 8
+encoder_knn: 16
+agent_hidden: 256
+agent_layers: 3
+agent_pre_layers: 1
+map_hidden: 64
+map_layers: 5
+map_pre_layers: 3
+d_decoder: 512
+d_map_decoder: 256
+decoder_layers: 6
+decoder_heads: 8
+num_base_polylines: 256
+num_waypoint_polylines: 128
+map_center_offset: [30.0, 0.0]
+dropout: 0.1
+nms: true
+nms_threshold: 2.5
+renormalize: true         # false: raw 64-way probabilities of the kept modes (the paper)

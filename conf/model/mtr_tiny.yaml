@@ -1,0 +1,30 @@
+# MTR for CPU tests and smoke runs (~0.8 M parameters); same architecture as mtr.yaml
+# (6 queries, 6 decoder layers).
+_target_: unitraj_awta.models.mtr.MTR
+agent_feat_dim: ${data.agent_feat_dim}
+map_feat_dim: ${data.map_feat_dim}
+past_len: ${data.past_len}
+future_len: ${data.future_len}
+intention_points: [[139.33, 0.24], [33.74, -17.87], [39.37, 28.96], [10.73, 10.22], [81.27, 1.06], [194.08, 1.16]]
+num_queries: 6
+d_encoder: 48
+encoder_layers: 2
+encoder_heads: 4
+encoder_knn: 8
+agent_hidden: 48
+agent_layers: 2
+agent_pre_layers: 1
+map_hidden: 32
+map_layers: 3
+map_pre_layers: 1
+d_decoder: 48
+d_map_decoder: 32
+decoder_layers: 6
+decoder_heads: 4
+num_base_polylines: 64
+num_waypoint_polylines: 32
+map_center_offset: [30.0, 0.0]
+dropout: 0.0
+nms: false
+nms_threshold: 2.5
+renormalize: true

@@ -1,0 +1,21 @@
+# Wayformer, paper size (UniTraj / MF_aWTA: d 256, 4 heads, ff 1024, 192 latents, 8 decoder layers,
+# 64 learned queries of which 6 are decoded). ~15.2 M parameters.
+_target_: unitraj_awta.models.wayformer.Wayformer
+agent_feat_dim: ${data.agent_feat_dim}
+map_feat_dim: ${data.map_feat_dim}
+past_len: ${data.past_len}
+future_len: ${data.future_len}
+d_model: 256
+num_heads: 4
+ff_dim: 1024
+num_latents: 192
+num_encoder_layers: 7      # latent self-attention layers after the cross-attention
+num_decoder_layers: 8
+num_queries: 64
+num_modes: 6               # the first num_modes queries are decoded
+map_hidden: 64             # PointNet per-point width of the polyline encoder
+map_layers: 3
+head_hidden: 512
+dropout: 0.1               # residual branches only
+activation: relu
+query_init_scale: 0.1

@@ -1,0 +1,46 @@
+"""Helpers for the model tests (no tests here): compose a model config the way train.py does."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import torch
+from hydra.utils import instantiate
+from omegaconf import OmegaConf
+
+from unitraj_awta.data.batch import Batch
+from unitraj_awta.models.intention_points import compute_intention_points, save_intention_points
+
+CONF = Path(__file__).resolve().parents[1] / "conf" / "model"
+DATA = {"agent_feat_dim": 39, "map_feat_dim": 29, "future_len": 60, "past_len": 21}
+TINY = ("wayformer_tiny", "mtr_tiny")
+
+
+def model_config(name: str, data: dict | None = None, **overrides):
+    """The `model` node of conf/model/<name>.yaml with the data keys interpolated."""
+    cfg = OmegaConf.merge({"data": data or DATA}, {"model": OmegaConf.load(CONF / f"{name}.yaml")},
+                          {"model": overrides})
+    return cfg.model
+
+
+def build(name: str, seed: int = 0, data: dict | None = None, **overrides) -> torch.nn.Module:
+    """Instantiate a model config under a seed."""
+    torch.manual_seed(seed)
+    return instantiate(model_config(name, data, **overrides))
+
+
+def intention_file(path: Path, k: int = 64, seed: int = 0) -> Path:
+    """An npz of k intention points per type, from k-means on random endpoints."""
+    rng = np.random.default_rng(seed)
+    ends = rng.normal(size=(600, 2)) * [40.0, 10.0] + [30.0, 0.0]
+    types = rng.integers(1, 4, size=600)
+    save_intention_points(path, compute_intention_points(ends, types, k, seed=seed, n_init=1))
+    return path
+
+
+def replace(batch: Batch, **fields) -> Batch:
+    """A copy of the batch with some fields replaced."""
+    out = {name: getattr(batch, name) for name in batch.__dataclass_fields__}
+    out.update(fields)
+    return Batch(**out)
