@@ -38,8 +38,8 @@ DATA = ROOT / "data" / "study"
 COVER_RADIUS = 5.0
 
 
-def run_dir(model: str, loss: str, seed: int) -> Path:
-    return RESULTS / f"{model}__{loss}__s{seed}"
+def run_dir(model: str, loss: str, seed: int, tag: str = "") -> Path:
+    return RESULTS / f"{model}__{loss}{tag}__s{seed}"
 
 
 def study_overrides(args: argparse.Namespace) -> list[str]:
@@ -51,17 +51,18 @@ def study_overrides(args: argparse.Namespace) -> list[str]:
         "trainer.enable_model_summary=false", "logger=csv", "callbacks.plots=null",
         f"loss.T0={args.T0}" if args.T0 is not None else None,
         f"loss.rho={args.rho}" if args.rho is not None else None,
+        f"loss.schedule={args.schedule}", f"loss.linear_end={args.epochs}",
     ]
 
 
 def launch(model: str, loss: str, seed: int, args: argparse.Namespace) -> tuple[str, int]:
-    out = run_dir(model, loss, seed)
+    out = run_dir(model, loss, seed, args.tag)
     if (out / "metrics.json").is_file():
         return f"{out.name}: done", 0
     last = out / "checkpoints" / "last.ckpt"
     extra = [f"ckpt_path={last}"] if last.is_file() else []
     awta_only = loss == "awta"
-    overrides = [o for o in study_overrides(args) if o and (awta_only or not o.startswith(("loss.T0", "loss.rho")))]
+    overrides = [o for o in study_overrides(args) if o and (awta_only or not o.startswith(("loss.T0", "loss.rho", "loss.sched", "loss.linear")))]
     cmd = [sys.executable, "train.py", "-m", f"model={model}", f"loss={loss}", f"seed={seed}", *overrides,
            *extra, f"hydra.sweep.dir={out.parent}", f"hydra.sweep.subdir={out.name}"]
     env = dict(os.environ, WANDB_MODE="disabled", OMP_NUM_THREADS="1", MKL_NUM_THREADS="1")
@@ -264,6 +265,8 @@ def main(argv: list[str] | None = None) -> int:
     # a 10-epoch budget needs a faster anneal than the paper's 150 epochs: T falls from 10 m to ~0.2 m of ADE
     r.add_argument("--T0", type=float, default=10.0, help="aWTA T0 (metres of ADE)")
     r.add_argument("--rho", type=float, default=0.65)
+    r.add_argument("--schedule", choices=["exp", "linear"], default="exp", help="aWTA temperature schedule")
+    r.add_argument("--tag", default="", help="suffix of the loss name in the run folders (sensitivity runs)")
     r.add_argument("--parallel", type=int, default=2, help="runs at once (one thread each)")
     rep = sub.add_parser("report")
     rep.add_argument("--out", default=str(ROOT / "docs" / "study"))
