@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import platform
 import tempfile
 import time
 from pathlib import Path
@@ -19,6 +18,7 @@ import numpy as np
 import torch
 from torch.utils.data import DataLoader
 
+from benchmarks.machine import cpu_name
 from data_prep.pipeline import run_pipeline
 from data_prep.presets import PRESETS
 from data_prep.synthetic import SyntheticSource, generate_scene
@@ -29,14 +29,6 @@ from unitraj_awta.data.samples import SampleConfig, build_samples
 UNITRAJ_BYTES = {"wayformer": 1.51e6, "mtr": 2.11e6}
 
 
-def cpu_name() -> str:
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or "unknown"
 
 
 def bench_preset(name: str, scenes: int, tmp: Path) -> dict:

@@ -24,7 +24,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from benchmarks.bench_data import cpu_name
+from benchmarks.machine import cpu_name
 from data_prep.av2 import Av2Source
 from data_prep.presets import PRESETS
 from data_prep.scenarionet import ScenarioNetSource
