@@ -55,9 +55,17 @@ def study_overrides(args: argparse.Namespace) -> list[str]:
     ]
 
 
+def finished(path: Path, epochs: int) -> bool:
+    """metrics.json is rewritten after every validation: a run is done when it holds the last epoch."""
+    try:
+        return int(json.loads((path / "metrics.json").read_text())["epoch"]) >= epochs - 1
+    except (OSError, ValueError, KeyError):
+        return False
+
+
 def launch(model: str, loss: str, seed: int, args: argparse.Namespace) -> tuple[str, int]:
     out = run_dir(model, loss, seed, args.tag)
-    if (out / "metrics.json").is_file():
+    if finished(out, args.epochs):
         return f"{out.name}: done", 0
     last = out / "checkpoints" / "last.ckpt"
     extra = [f"ckpt_path={last}"] if last.is_file() else []

@@ -225,3 +225,13 @@ def test_wayformer_decodes_the_first_six_of_64_queries():
     model = build("wayformer").eval()
     assert model.queries.shape == (64, 256)
     assert model.queries.std().item() == pytest.approx(0.1, rel=0.1)  # init scale 0.1
+    tiny = build("wayformer_tiny").eval()
+    batch = random_batch(2, 5, 8, 4, seed=12)
+    with torch.no_grad():
+        tiny.queries[1] = tiny.queries[0]  # equal queries -> equal modes: mode k is query k
+        same = tiny(batch)
+        tiny.queries[8] += 1.0  # query 8 (of 16) is not decoded, yet shapes the others
+        other = tiny(batch)
+    torch.testing.assert_close(same.trajs[:, 0], same.trajs[:, 1])
+    assert not torch.allclose(same.trajs[:, 2], same.trajs[:, 3])
+    assert not torch.allclose(same.trajs, other.trajs) and other.trajs.shape[1] == 6
