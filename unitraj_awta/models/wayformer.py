@@ -94,9 +94,10 @@ class Wayformer(nn.Module):
         num_queries: learned mode queries; num_modes: how many of them are decoded (the first ones).
         map_hidden, map_layers: PointNet width / per-point layers of the polyline encoder.
         head_hidden: hidden width of the trajectory head.
-        dropout: on every residual branch (not on attention weights, which would force the unfused
-            attention kernel); activation: "relu" (half the saved activations of
-            "gelu") or "gelu"; query_init_scale: std of the query initialisation.
+        dropout: on every residual branch (not on the attention weights: that would force the unfused
+            attention kernel, which stores every attention matrix).
+        activation: feed-forward activation, "relu" (stores half the activations of "gelu") or "gelu".
+        query_init_scale: std of the initial mode queries (0.1, as MF_aWTA).
     """
 
     def __init__(self, agent_feat_dim: int, map_feat_dim: int, past_len: int, future_len: int,
