@@ -63,6 +63,16 @@ def finished(path: Path, epochs: int) -> bool:
         return False
 
 
+def _planned_epochs(path: Path) -> int:
+    """trainer.max_epochs of a run, from the config it wrote (a huge number when unknown)."""
+    from omegaconf import OmegaConf
+
+    try:
+        return int(OmegaConf.load(path / "resolved_config.yaml").trainer.max_epochs)
+    except (OSError, AttributeError, ValueError):
+        return 1 << 30
+
+
 def launch(model: str, loss: str, seed: int, args: argparse.Namespace) -> tuple[str, int]:
     out = run_dir(model, loss, seed, args.tag)
     if finished(out, args.epochs):
@@ -162,7 +172,7 @@ def cmd_report(args: argparse.Namespace) -> int:
 
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    runs = sorted(p for p in RESULTS.glob("*__*__s*") if (p / "metrics.json").is_file())
+    runs = sorted(p for p in RESULTS.glob("*__*__s*") if finished(p, _planned_epochs(p)))
     if not runs:
         print(f"no finished runs under {RESULTS}; run `python -m benchmarks.study_wta run` first")
         return 1
