@@ -27,7 +27,7 @@ from av2.map.lane_segment import LaneMarkType, LaneType
 from av2.map.map_api import ArgoverseStaticMap
 
 from data_prep.source import Failure, SceneSource
-from unitraj_awta.scene import ObjectType, PolylineType, Scene, SceneError, TrackRole
+from unitraj_awta.scene import ObjectType, PolylineType, Scene, SceneError, TrackRole, close_polygon
 
 #: AV2's official current frame: 50 observed steps (5 s) then 60 to predict (6 s), 110 in all.
 AV2_CURRENT_INDEX = 49
@@ -102,12 +102,6 @@ def boundary_ids(lane_ids: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """
     lane_ids = np.asarray(lane_ids, np.int64)
     return -(2 * lane_ids + 1), -(2 * lane_ids + 2)
-
-
-def _closed(poly: np.ndarray) -> np.ndarray:
-    if len(poly) >= 2 and not np.array_equal(poly[0], poly[-1]):
-        return np.concatenate([poly, poly[:1]], axis=0)
-    return poly
 
 
 def _read_tracks(parquet: Path) -> dict:
@@ -217,7 +211,7 @@ def _map_polylines(map_json: Path, centerlines=_centerlines) -> tuple[list[np.nd
         types.append(int(PolylineType.CROSSWALK))
         ids.append(int(pc_id))
     for da_id in sorted(static_map.vector_drivable_areas):
-        polylines.append(_closed(static_map.vector_drivable_areas[da_id].xyz))
+        polylines.append(close_polygon(static_map.vector_drivable_areas[da_id].xyz))
         types.append(int(PolylineType.DRIVABLE_AREA))
         ids.append(int(da_id))
     return polylines, types, ids

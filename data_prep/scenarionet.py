@@ -19,7 +19,15 @@ from pathlib import Path
 import numpy as np
 
 from data_prep.source import Failure, SceneSource
-from unitraj_awta.scene import ObjectType, PolylineType, Scene, SceneError, SignalState, TrackRole
+from unitraj_awta.scene import (
+    ObjectType,
+    PolylineType,
+    Scene,
+    SceneError,
+    SignalState,
+    TrackRole,
+    close_polygon,
+)
 
 SUMMARY_FILE = "dataset_summary.pkl"
 MAPPING_FILE = "dataset_mapping.pkl"
@@ -85,12 +93,6 @@ def feature_id(key) -> int:
     if s.lstrip("-").isdigit() and -(2 ** 63) <= int(s) < 2 ** 63:
         return int(s)
     return int.from_bytes(hashlib.blake2b(s.encode(), digest_size=8).digest(), "little") & (2 ** 63 - 1)
-
-
-def _closed(poly: np.ndarray) -> np.ndarray:
-    if len(poly) >= 2 and not np.array_equal(poly[0], poly[-1]):
-        return np.concatenate([poly, poly[:1]], axis=0)
-    return poly
 
 
 def _points3(value, what: str) -> np.ndarray:
@@ -169,7 +171,7 @@ def _map(features: dict) -> tuple[list[np.ndarray], list[int], list[int], int]:
             # lanes carry both a centerline ("polyline") and an outline ("polygon"): use the centerline
             pts = _points3(feat["polyline"], what)
         elif feat.get("polygon") is not None:
-            pts = _closed(_points3(feat["polygon"], what))
+            pts = close_polygon(_points3(feat["polygon"], what))
         else:
             pts = np.zeros((0, 3))
         if len(pts) == 0:

@@ -42,7 +42,7 @@ from data_prep.protowire import (
 )
 from data_prep.source import Failure, SceneSource
 from data_prep.tfrecord import RecordError, index_records, read_record_at
-from unitraj_awta.scene import ObjectType, PolylineType, Scene, SceneError, TrackRole
+from unitraj_awta.scene import ObjectType, PolylineType, Scene, SceneError, TrackRole, close_polygon
 
 #: WOMD's official current frame (1.1 s of history at 10 Hz); the proto carries it too.
 WOMD_CURRENT_INDEX = 10
@@ -83,13 +83,6 @@ def _points(msgs) -> np.ndarray:
     return np.array([(p.x, p.y, p.z) for p in msgs], dtype=np.float64).reshape(-1, 3)
 
 
-def _closed(poly: np.ndarray) -> np.ndarray:
-    """The polygon with its first point repeated at the end (WOMD polygons are implicitly closed)."""
-    if len(poly) >= 2 and not np.array_equal(poly[0], poly[-1]):
-        return np.concatenate([poly, poly[:1]], axis=0)
-    return poly
-
-
 def _map_arrays(scenario: scenario_pb2.Scenario) -> tuple[list[np.ndarray], list[int], list[int]]:
     """Polylines, types and ids of every map feature with geometry, in proto order."""
     polylines, types, ids = [], [], []
@@ -105,7 +98,7 @@ def _map_arrays(scenario: scenario_pb2.Scenario) -> tuple[list[np.ndarray], list
             p = feature.stop_sign.position
             pts, ptype = np.array([[p.x, p.y, p.z]], np.float64), PolylineType.STOP_SIGN
         elif kind in POLYGON_TYPES:
-            pts, ptype = _closed(_points(getattr(feature, kind).polygon)), POLYGON_TYPES[kind]
+            pts, ptype = close_polygon(_points(getattr(feature, kind).polygon)), POLYGON_TYPES[kind]
         else:  # a feature kind newer than our protos, or none set
             continue
         if ptype is None:  # an enum value newer than our tables: keep the geometry, type unknown

@@ -231,3 +231,10 @@ def polylines_to_arrays(polylines: list[np.ndarray]) -> tuple[np.ndarray, np.nda
         offsets[1:] = np.cumsum([p.shape[0] for p in pts])
     points = np.concatenate(pts, axis=0) if pts else np.zeros((0, 3), np.float32)
     return points.astype(np.float32), offsets
+
+
+def close_polygon(poly: np.ndarray) -> np.ndarray:
+    """[n, D] polygon with its first point repeated at the end (unless it already is, or n < 2)."""
+    if len(poly) >= 2 and not np.array_equal(poly[0], poly[-1]):
+        return np.concatenate([poly, poly[:1]], axis=0)
+    return poly
