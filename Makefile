@@ -8,7 +8,7 @@ BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 export WANDB_MODE ?= offline
 
-.PHONY: install test train lint bench clean
+.PHONY: install test train lint bench study study-report clean
 
 $(STAMP): pyproject.toml Makefile
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -35,6 +35,19 @@ lint: install
 
 bench: install
 	$(BIN)/python -m benchmarks.run_all
+
+# The WTA-family study (issue 7): ~4-8 CPU-minutes a run, 2 at a time; resumable (finished runs are
+# skipped, killed ones resume). `study-report` rebuilds docs/study from the finished runs.
+STUDY := $(BIN)/python -m benchmarks.study_wta
+study: install
+	$(STUDY) run
+	$(STUDY) run --models wayformer_tiny --losses wta awta --set loss.regression=l2 --tag _l2
+	$(STUDY) grid --models wayformer_tiny --seeds 0
+	$(STUDY) run --models mtr_tiny_nms --losses wta --set loss.assign=anchor --tag _anchor
+	$(STUDY) report
+
+study-report: install
+	$(STUDY) report
 
 clean:
 	rm -rf $(VENV) outputs multirun

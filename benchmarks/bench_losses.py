@@ -142,7 +142,7 @@ def main() -> None:
                 "rel_diff_loss": rel(v["loss"], lp["loss"]),
                 "rel_diff_grad": max(rel(a, b) for a, b in zip(v["grads"], lp["grads"])),
             })
-    meta = {"command": "python -m benchmarks.bench_losses", "cpu": cpu_model(), "logical_cpus": os.cpu_count(),
+    meta = {"command": "python -m benchmarks.bench_losses", "date": time.strftime("%Y-%m-%d"), "cpu": cpu_model(), "logical_cpus": os.cpu_count(),
             "threads": torch.get_num_threads(), "torch": torch.__version__, "repeats": args.repeats,
             "statistic": "median over alternating runs of forward+backward; cpu = this thread's CPU time"}
     RESULTS.parent.mkdir(parents=True, exist_ok=True)

@@ -24,6 +24,9 @@ def main() -> int:
             failed.append(name)
         finally:
             sys.argv = saved
+    from benchmarks import performance_report  # the goals table, from the files just written
+
+    performance_report.main([])
     return 1 if failed else 0
 
 

@@ -49,10 +49,45 @@ def study_overrides(args: argparse.Namespace) -> list[str]:
         f"data.synthetic.train_scenes={args.train_scenes}", f"data.synthetic.val_scenes={args.val_scenes}",
         f"trainer.max_epochs={args.epochs}", "trainer.enable_progress_bar=false",
         "trainer.enable_model_summary=false", "logger=csv", "callbacks.plots=null",
-        f"loss.T0={args.T0}" if args.T0 is not None else None,
-        f"loss.rho={args.rho}" if args.rho is not None else None,
-        f"loss.schedule={args.schedule}", f"loss.linear_end={args.epochs}",
     ]
+
+
+def schedule_overrides(args: argparse.Namespace, T0: float | None = None, rho: float | None = None) -> list[str]:
+    """aWTA's temperature schedule (only aWTA runs get these)."""
+    T0 = args.T0 if T0 is None else T0
+    rho = args.rho if rho is None else rho
+    return [f"loss.T0={T0}", f"loss.rho={rho}", f"loss.schedule={args.schedule}", f"loss.linear_end={args.epochs}"]
+
+
+def split_dir(args: argparse.Namespace) -> Path:
+    """The study's training split (the folder name the synthetic data config gives it)."""
+    from hydra import compose, initialize_config_dir
+
+    with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base=None):
+        cfg = compose("train", overrides=study_overrides(args))
+    return Path(cfg.data.train_dir)
+
+
+def intention_points(args: argparse.Namespace) -> Path:
+    """64 MTR intention points from the study's training split, made once (k-means, seed 0).
+
+    MTR's own points come from AV2 / WOMD motion (up to ~190 m ahead); the synthetic 6 s futures end
+    within ~110 m, so the queries are fitted to the data the study trains on, as a user would do."""
+    out = DATA / f"intention_points_64_{split_dir(args).parent.name}.npz"
+    if not out.is_file():
+        from hydra import compose, initialize_config_dir
+        from hydra.utils import instantiate
+
+        with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base=None):
+            dm = instantiate(compose("train", overrides=study_overrides(args)).data)
+        dm.prepare_data()  # generates the split if missing
+        subprocess.check_call([sys.executable, "-m", "data_prep", "intention-points", "--cache",
+                               str(split_dir(args)), "--k", "64", "--output", str(out), "--seed", "0"], cwd=ROOT)
+    return out
+
+
+def model_overrides(model: str, args: argparse.Namespace) -> list[str]:
+    return [f"model.intention_points={intention_points(args)}"] if model.startswith("mtr") else []
 
 
 def finished(path: Path, epochs: int) -> bool:
@@ -73,16 +108,19 @@ def _planned_epochs(path: Path) -> int:
         return 1 << 30
 
 
-def launch(model: str, loss: str, seed: int, args: argparse.Namespace) -> tuple[str, int]:
-    out = run_dir(model, loss, seed, args.tag)
+def launch(model: str, loss: str, seed: int, args: argparse.Namespace, extra: tuple[str, ...] = (),
+           tag: str | None = None) -> tuple[str, int]:
+    """One training run (skipped when finished, resumed from last.ckpt when killed)."""
+    tag = args.tag if tag is None else tag
+    out = run_dir(model, loss, seed, tag)
     if finished(out, args.epochs):
         return f"{out.name}: done", 0
     last = out / "checkpoints" / "last.ckpt"
-    extra = [f"ckpt_path={last}"] if last.is_file() else []
-    awta_only = loss == "awta"
-    overrides = [o for o in study_overrides(args) if o and (awta_only or not o.startswith(("loss.T0", "loss.rho", "loss.sched", "loss.linear")))]
-    cmd = [sys.executable, "train.py", "-m", f"model={model}", f"loss={loss}", f"seed={seed}", *overrides,
-           *extra, f"hydra.sweep.dir={out.parent}", f"hydra.sweep.subdir={out.name}"]
+    resume = [f"ckpt_path={last}"] if last.is_file() else []
+    sched = schedule_overrides(args) if loss == "awta" and not any(e.startswith("loss.T0") for e in extra) else []
+    cmd = [sys.executable, "train.py", "-m", f"model={model}", f"loss={loss}", f"seed={seed}",
+           *study_overrides(args), *model_overrides(model, args), *sched, *args.set, *extra, *resume,
+           f"hydra.sweep.dir={out.parent}", f"hydra.sweep.subdir={out.name}"]
     env = dict(os.environ, WANDB_MODE="disabled", OMP_NUM_THREADS="1", MKL_NUM_THREADS="1")
     out.mkdir(parents=True, exist_ok=True)
     with open(out / "train.log", "a") as log:
@@ -90,13 +128,39 @@ def launch(model: str, loss: str, seed: int, args: argparse.Namespace) -> tuple[
     return f"{out.name}: {'ok' if rc == 0 else f'failed (rc {rc}, see train.log)'}", rc
 
 
-def cmd_run(args: argparse.Namespace) -> int:
-    jobs = [(m, lo, s) for s in args.seeds for m in args.models for lo in args.losses]
+def _pool(jobs: list, args: argparse.Namespace) -> int:
+    if any(m.startswith("mtr") for m, *_ in jobs):
+        intention_points(args)  # once, before the runs start in parallel
     with ThreadPoolExecutor(max_workers=args.parallel) as pool:
-        results = list(pool.map(lambda j: launch(*j, args), jobs))
+        results = list(pool.map(lambda j: launch(*j[:3], args, *j[3:]), jobs))
     for line, _ in results:
         print(line)
     return 1 if any(rc for _, rc in results) else 0
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    return _pool([(m, lo, s) for s in args.seeds for m in args.models for lo in args.losses], args)
+
+
+def grid_tag(T0: float, rho: float, schedule: str) -> str:
+    return f"_T{T0:g}_rho{rho:g}" if schedule == "exp" else f"_T{T0:g}_linear"
+
+
+def cmd_grid(args: argparse.Namespace) -> int:
+    """aWTA sensitivity: every (T0, rho) of the grid, exponential schedule, plus the linear schedule
+    from each T0; tagged runs `<model>__awta_T<T0>_rho<rho>__s<seed>`."""
+    jobs = []
+    for s in args.seeds:
+        for m in args.models:
+            for T0 in args.T0s:
+                for rho in args.rhos:
+                    # the table's own aWTA run is the grid point at the default schedule
+                    tag = "" if (T0, rho) == (args.T0, args.rho) else grid_tag(T0, rho, "exp")
+                    jobs.append((m, "awta", s, (f"loss.T0={T0}", f"loss.rho={rho}", "loss.schedule=exp"), tag))
+                if args.linear:
+                    jobs.append((m, "awta", s, (f"loss.T0={T0}", "loss.schedule=linear",
+                                                f"loss.linear_end={args.epochs}"), grid_tag(T0, 0, "linear")))
+    return _pool(jobs, args)
 
 
 # ------------------------------------------------------------------------------------------- report
@@ -162,13 +226,45 @@ def _fmt(values: list[float], digits: int = 2) -> str:
     return f"{v.mean():.{digits}f} ± {v.std(ddof=1):.{digits}f}"
 
 
+def run_settings(path: Path) -> dict:
+    """What a run was: model, loss method and schedule, regression, queries, from its resolved config."""
+    from omegaconf import OmegaConf
+
+    cfg = OmegaConf.load(path / "resolved_config.yaml")
+    loss = cfg.loss
+    return {"method": loss.method, "T0": float(loss.get("T0", math.nan)), "rho": float(loss.get("rho", math.nan)),
+            "schedule": str(loss.get("schedule", "-")), "regression": str(loss.get("regression", "nll")),
+            "assign": str(loss.get("assign", "ade")), "queries": cfg.model.get("num_queries"),
+            "epochs": int(cfg.trainer.max_epochs)}
+
+
+def is_grid(loss: str) -> bool:
+    """Sensitivity runs (tagged with their schedule) stay out of the main table."""
+    return "_T" in loss
+
+
+def _table(table: dict, cols: list[str], keys: list[tuple[str, str]]) -> list[str]:
+    lines = ["| model | loss | seeds | " + " | ".join(cols) + " |", "|---|---|---|" + "---|" * len(cols)]
+    for key in keys:
+        rows = table[key]
+        lines.append(f"| {key[0]} | {key[1]} | {len(rows)} | " +
+                     " | ".join(_fmt([r[c] for r in rows], 3 if c.startswith(("MR", "cov")) else 2) for c in cols)
+                     + " |")
+    return lines
+
+
+def _histories(evals: dict, model: str, loss: str) -> list[list[dict]]:
+    from unitraj_awta.module import read_history
+
+    return [read_history(run_dir(model, loss, int(s[1:])) / "history.csv")
+            for (m, lo, s) in evals if m == model and lo == loss]
+
+
 def cmd_report(args: argparse.Namespace) -> int:
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-
-    from unitraj_awta.module import read_history
 
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -177,35 +273,142 @@ def cmd_report(args: argparse.Namespace) -> int:
         print(f"no finished runs under {RESULTS}; run `python -m benchmarks.study_wta run` first")
         return 1
     table: dict[tuple[str, str], list[dict]] = {}
+    settings: dict[tuple[str, str], dict] = {}
     evals = {}
     for p in runs:
         model, loss, seed = p.name.split("__")
         ev = evaluate_run(p)
         evals[(model, loss, seed)] = ev
-        table.setdefault((model, loss), []).append(summarise(ev))
+        row = summarise(ev)
+        hist = _histories({(model, loss, seed): None}, model, loss)[0]
+        row["train_epoch_s"] = float(np.nanmean([h.get("train_epoch_s", math.nan) for h in hist])) \
+            if any("train_epoch_s" in h for h in hist) else math.nan
+        table.setdefault((model, loss), []).append(row)
+        settings[(model, loss)] = run_settings(p)
     cols = ["minADE6", "minFDE6", "MR", "brier_minFDE6", "eff_hyp", "covered",
             "MR_branch0", "MR_branch1", "MR_branch2", "MR_branch3"]
-    lines = ["| model | loss | seeds | " + " | ".join(cols) + " |", "|---|---|---|" + "---|" * len(cols)]
-    for (model, loss), rows in sorted(table.items()):
-        lines.append(f"| {model} | {loss} | {len(rows)} | " +
-                     " | ".join(_fmt([r[c] for r in rows], 3 if c.startswith(("MR", "cov")) else 2) for c in cols)
-                     + " |")
-    n_branch = {b: table[next(iter(table))][0][f"n_branch{b}"] for b in range(4)}
-    lines.append("")
-    lines.append("Validation samples per branch (0 straight … 3 U-turn): " +
-                 ", ".join(f"{b}: {int(n)}" for b, n in n_branch.items()))
+    main_keys = sorted(k for k in table if not is_grid(k[1]) and not k[0].endswith("_nms"))
+    lines = _table(table, cols, main_keys)
+    n_branch = {b: table[main_keys[0]][0][f"n_branch{b}"] for b in range(4)} if main_keys else {}
+    lines += ["", "Validation samples per branch (0 straight … 3 U-turn): " +
+              ", ".join(f"{b}: {int(n)}" for b, n in n_branch.items())]
     text = "\n".join(lines)
     (out / "table.md").write_text(text + "\n")
-    json.dump({f"{m}/{lo}": rows for (m, lo), rows in table.items()}, open(out / "table.json", "w"), indent=2)
+    json.dump({f"{m}/{lo}": {"settings": settings[(m, lo)], "runs": rows} for (m, lo), rows in table.items()},
+              open(out / "table.json", "w"), indent=2)
     print(text)
 
-    # learning curves (mean over seeds) with aWTA's temperature on a second axis
-    models = sorted({m for m, _ in table})
+    sens = _sensitivity(plt, table, settings, evals, out)
+    few = _fewer_hypotheses(table, settings, out)
+    _learning_curves(plt, evals, main_keys, out)
+    for model in sorted({m for m, _ in main_keys}):
+        pair = [(lo, evals.get((model, lo, "s0"))) for lo in ("wta", "awta")]
+        if any(ev is None for _, ev in pair):
+            continue
+        _scene_grid(plt, pair, model, out / f"wta_vs_awta_{model}.png")
+    print(sens + "\n\n" + few)
+    print(f"wrote {out}/table.md, table.json, sensitivity.md, sensitivity.png, awta_phase.png, "
+          "fewer_hypotheses.md, learning_curves.png, wta_vs_awta_*.png")
+    return 0
+
+
+def _sensitivity(plt, table, settings, evals, out: Path) -> str:
+    """aWTA over T0 x rho (exp) and the linear schedule, Gaussian-NLL regression, per model: a table,
+    a heatmap of minFDE6, and the phase-transition plot (val minFDE6 against the temperature)."""
+    keys = sorted((k for k, st in settings.items() if st["method"] == "awta" and st["regression"] == "nll"),
+                  key=lambda k: (k[0], settings[k]["schedule"], settings[k]["T0"], settings[k]["rho"]))
+    lines = ["| model | schedule | T0 (m of ADE) | rho | T at the last epoch (m) | seeds | minFDE6 | MR | eff_hyp |",
+             "|---|---|---|---|---|---|---|---|---|"]
+    for k in keys:
+        st, rows = settings[k], table[k]
+        e = st["epochs"] - 1
+        T_end = st["T0"] * st["rho"] ** e if st["schedule"] == "exp" else max(st["T0"] * (1 - e / st["epochs"]), 0.0)
+        lines.append(f"| {k[0]} | {st['schedule']} | {st['T0']:g} | {st['rho'] if st['schedule'] == 'exp' else '-'} | "
+                     f"{T_end:.3g} | {len(rows)} | {_fmt([r['minFDE6'] for r in rows])} | "
+                     f"{_fmt([r['MR'] for r in rows], 3)} | {_fmt([r['eff_hyp'] for r in rows])} |")
+    for model in sorted({m for m, _ in keys}):
+        if (model, "wta") in table:
+            lines.append(f"| {model} | WTA (reference) | - | - | 0 | {len(table[(model, 'wta')])} | "
+                         f"{_fmt([r['minFDE6'] for r in table[(model, 'wta')]])} | "
+                         f"{_fmt([r['MR'] for r in table[(model, 'wta')]], 3)} | "
+                         f"{_fmt([r['eff_hyp'] for r in table[(model, 'wta')]])} |")
+    text = "\n".join(lines)
+    (out / "sensitivity.md").write_text(text + "\n")
+
+    exp_keys = [k for k in keys if settings[k]["schedule"] == "exp"]
+    models = sorted({m for m, _ in exp_keys})
+    if models:
+        fig, axes = plt.subplots(1, len(models), figsize=(5.5 * len(models), 4.2), squeeze=False)
+        for ax, model in zip(axes[0], models):
+            mk = [k for k in exp_keys if k[0] == model]
+            T0s = sorted({settings[k]["T0"] for k in mk})
+            rhos = sorted({settings[k]["rho"] for k in mk})
+            grid = np.full((len(T0s), len(rhos)), np.nan)
+            for k in mk:
+                grid[T0s.index(settings[k]["T0"]), rhos.index(settings[k]["rho"])] = \
+                    np.mean([r["minFDE6"] for r in table[k]])
+            im = ax.imshow(grid, cmap="viridis_r", aspect="auto")
+            for i in range(len(T0s)):
+                for j in range(len(rhos)):
+                    if np.isfinite(grid[i, j]):
+                        ax.text(j, i, f"{grid[i, j]:.1f}", ha="center", va="center", color="w", fontsize=10)
+            ax.set_xticks(range(len(rhos)), [f"{r:g}" for r in rhos])
+            ax.set_yticks(range(len(T0s)), [f"{t:g}" for t in T0s])
+            ax.set_xlabel("rho (per epoch)")
+            ax.set_ylabel("T0 (metres of ADE)")
+            ref = table.get((model, "wta"))
+            ax.set_title(f"{model}: aWTA val minFDE6 (m)" +
+                         (f"; WTA {np.mean([r['minFDE6'] for r in ref]):.1f}" if ref else ""), fontsize=10)
+            fig.colorbar(im, ax=ax)
+        fig.tight_layout()
+        fig.savefig(out / "sensitivity.png", dpi=110)
+        plt.close(fig)
+
+        # phase transitions: if the hypotheses split at a critical temperature, every schedule's curve
+        # drops at the same T, whatever T0 and rho
+        fig, axes = plt.subplots(1, len(models), figsize=(6.5 * len(models), 4.2), squeeze=False)
+        for ax, model in zip(axes[0], models):
+            for k in [k for k in keys if k[0] == model]:
+                for hist in _histories(evals, *k)[:1]:
+                    T = [h.get("temperature", math.nan) for h in hist]
+                    st = settings[k]
+                    label = f"T0={st['T0']:g} " + (f"rho={st['rho']:g}" if st["schedule"] == "exp" else "linear")
+                    ax.semilogx(T, [h["minFDE6"] for h in hist], marker=".", label=label)
+            ax.invert_xaxis()
+            ax.set_xlabel("temperature T of the epoch (m of ADE, falling to the right)")
+            ax.set_ylabel("val minFDE6 after the epoch (m)")
+            ax.set_title(f"{model}: aWTA, seed 0")
+            ax.legend(fontsize=7, ncol=2)
+        fig.tight_layout()
+        fig.savefig(out / "awta_phase.png", dpi=110)
+        plt.close(fig)
+    return text
+
+
+def _fewer_hypotheses(table, settings, out: Path) -> str:
+    """MTR with 6 queries + aWTA against 64 queries + WTA + NMS (paper Table IV analogue)."""
+    keys = [k for k in sorted(table) if k[0].startswith("mtr") and
+            (settings[k]["method"] == "awta" and not is_grid(k[1]) and settings[k]["regression"] == "nll"
+             or k[0].endswith("_nms"))]
+    lines = ["| model | loss | queries | seeds | minADE6 | minFDE6 | MR | brier_minFDE6 | train s / epoch |",
+             "|---|---|---|---|---|---|---|---|---|"]
+    for k in keys:
+        rows, st = table[k], settings[k]
+        lines.append(f"| {k[0]} | {k[1]} | {st['queries']} | {len(rows)} | " +
+                     " | ".join(_fmt([r[c] for r in rows], 3 if c == "MR" else 2)
+                                for c in ("minADE6", "minFDE6", "MR", "brier_minFDE6", "train_epoch_s")) + " |")
+    text = "\n".join(lines)
+    (out / "fewer_hypotheses.md").write_text(text + "\n")
+    return text
+
+
+def _learning_curves(plt, evals, main_keys, out: Path) -> None:
+    """Mean val minFDE6 over seeds per epoch, aWTA's temperature on a second axis."""
+    models = sorted({m for m, _ in main_keys})
     fig, axes = plt.subplots(1, len(models), figsize=(6.5 * len(models), 4.2), squeeze=False)
     for ax, model in zip(axes[0], models):
-        for loss in sorted({lo for m, lo in table if m == model}):
-            hists = [read_history(run_dir(model, loss, int(s[1:])) / "history.csv")
-                     for (m, lo, s) in evals if m == model and lo == loss]
+        for loss in sorted(lo for m, lo in main_keys if m == model):
+            hists = _histories(evals, model, loss)
             n = min(len(h) for h in hists)
             if n == 0:
                 continue
@@ -222,15 +425,6 @@ def cmd_report(args: argparse.Namespace) -> int:
     fig.tight_layout()
     fig.savefig(out / "learning_curves.png", dpi=110)
     plt.close(fig)
-
-    # the same validation scenes under WTA and aWTA (paper's Figure 1 analogue)
-    for model in models:
-        pair = [(lo, evals.get((model, lo, "s0"))) for lo in ("wta", "awta")]
-        if any(ev is None for _, ev in pair):
-            continue
-        _scene_grid(plt, pair, model, out / f"wta_vs_awta_{model}.png")
-    print(f"wrote {out}/table.md, table.json, learning_curves.png, wta_vs_awta_*.png")
-    return 0
 
 
 def _scene_grid(plt, pair, model: str, path: Path, n: int = 4) -> None:
@@ -273,23 +467,29 @@ def _scene_grid(plt, pair, model: str, path: Path, n: int = 4) -> None:
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = ap.add_subparsers(dest="cmd", required=True)
-    r = sub.add_parser("run")
-    r.add_argument("--models", nargs="+", default=["wayformer_tiny", "mtr_tiny"])
+    r = sub.add_parser("run", help="the table: models x losses x seeds")
+    g = sub.add_parser("grid", help="aWTA sensitivity: T0 x rho (+ linear schedule)")
+    for p in (r, g):
+        p.add_argument("--models", nargs="+", default=["wayformer_tiny", "mtr_tiny"])
+        p.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2])
+        p.add_argument("--epochs", type=int, default=10)
+        p.add_argument("--train-scenes", type=int, default=500)
+        p.add_argument("--val-scenes", type=int, default=120)
+        # T0 is in metres of ADE. A 10-epoch budget needs a faster anneal than the paper's 150 epochs.
+        p.add_argument("--T0", type=float, default=10.0, help="aWTA T0 (metres of ADE)")
+        p.add_argument("--rho", type=float, default=0.65)
+        p.add_argument("--schedule", choices=["exp", "linear"], default="exp", help="aWTA temperature schedule")
+        p.add_argument("--set", nargs="*", default=[], help="extra Hydra overrides for every run (with --tag)")
+        p.add_argument("--tag", default="", help="suffix of the loss name in the run folders")
+        p.add_argument("--parallel", type=int, default=2, help="runs at once (one thread each)")
     r.add_argument("--losses", nargs="+", default=["wta", "rwta", "ewta", "dac", "awta"])
-    r.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2])
-    r.add_argument("--epochs", type=int, default=10)
-    r.add_argument("--train-scenes", type=int, default=500)
-    r.add_argument("--val-scenes", type=int, default=120)
-    # a 10-epoch budget needs a faster anneal than the paper's 150 epochs: T falls from 10 m to ~0.2 m of ADE
-    r.add_argument("--T0", type=float, default=10.0, help="aWTA T0 (metres of ADE)")
-    r.add_argument("--rho", type=float, default=0.65)
-    r.add_argument("--schedule", choices=["exp", "linear"], default="exp", help="aWTA temperature schedule")
-    r.add_argument("--tag", default="", help="suffix of the loss name in the run folders (sensitivity runs)")
-    r.add_argument("--parallel", type=int, default=2, help="runs at once (one thread each)")
+    g.add_argument("--T0s", nargs="+", type=float, default=[0.5, 2.0, 10.0])
+    g.add_argument("--rhos", nargs="+", type=float, default=[0.5, 0.65, 0.8])
+    g.add_argument("--linear", action="store_true", help="also the linear schedule from each T0")
     rep = sub.add_parser("report")
     rep.add_argument("--out", default=str(ROOT / "docs" / "study"))
     args = ap.parse_args(argv)
-    return cmd_run(args) if args.cmd == "run" else cmd_report(args)
+    return {"run": cmd_run, "grid": cmd_grid, "report": cmd_report}[args.cmd](args)
 
 
 if __name__ == "__main__":

@@ -106,3 +106,15 @@ def test_slurm_launcher_one_job_per_run():
     assert launcher["_target_"].endswith("SlurmLauncher")
     assert cfg.hydra.launcher.tasks_per_node == cfg.hydra.launcher.gpus_per_node == 8
     assert cfg.hydra.launcher.nodes == 2
+
+
+def test_tiny_vanilla_mtr_is_mtr_tiny_with_64_queries_and_nms():
+    tiny = compose_train(["model=mtr_tiny"])
+    nms = compose_train(["model=mtr_tiny_nms"])
+    assert nms.model.num_queries == 64 and nms.model.nms is True and nms.model.intention_points is None
+    assert tiny.model.num_queries == 6 and tiny.model.nms is False
+    same = {k for k in tiny.model if k not in ("num_queries", "nms", "intention_points")}
+    assert all(nms.model[k] == tiny.model[k] for k in same)
+    assert nms.optim == tiny.optim and tiny.optim.optimizer.lr == 5e-3
+    # the CPU budget's lr halvings fall inside a 10-epoch run
+    assert max(tiny.optim.scheduler.milestones) < 10

@@ -58,6 +58,7 @@ def test_run_folder_metrics_and_checkpoints(trained):
     header, rows = lines[0].split(","), [dict(zip(lines[0].split(","), r.split(","))) for r in lines[1:]]
     assert "temperature" in header and len(rows) == 2
     assert [float(r["temperature"]) for r in rows] == pytest.approx([10.0, 10.0 * 0.834])
+    assert all(float(r["train_epoch_s"]) > 0 for r in rows)  # wall time of each epoch's training batches
     assert float(rows[1]["minFDE6"]) == pytest.approx(metrics["minFDE6"])
     assert sorted(p.name for p in (run / "plots").glob("*.png")) == [
         "epoch000_000.png", "epoch000_001.png", "epoch001_000.png", "epoch001_001.png"]

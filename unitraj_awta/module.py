@@ -12,6 +12,7 @@ import csv
 import json
 import math
 import random
+import time
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
@@ -110,6 +111,8 @@ class ForecastModule(L.LightningModule):
         self.epoch_summary: dict[str, float] = {}
         self._schedule: dict[str, float] = {}
         self._lr = float("nan")
+        self._epoch_start = float("nan")  # perf_counter() when this training epoch began
+        self._train_epoch_s = float("nan")  # wall time of the training batches of the epoch just validated
 
     @classmethod
     def from_config(cls, cfg: DictConfig) -> ForecastModule:
@@ -144,6 +147,7 @@ class ForecastModule(L.LightningModule):
     # Randomness is re-derived from (seed, rank, epoch, batch) instead of flowing on from earlier draws,
     # so a run resumed from a checkpoint shuffles and drops out exactly as the uninterrupted run.
     def on_train_epoch_start(self) -> None:
+        self._epoch_start = time.perf_counter()
         sampler = getattr(self.trainer.train_dataloader, "sampler", None)
         if isinstance(sampler, RandomSampler):  # DistributedSampler shuffles by (seed, epoch) itself
             sampler.generator = torch.Generator().manual_seed(derived_seed(self.hparams.seed, self.current_epoch))
@@ -202,6 +206,10 @@ class ForecastModule(L.LightningModule):
         local = batch_idx * loader.batch_size + torch.arange(batch_size, device=self.device)
         return sampler.rank + sampler.num_replicas * local < len(sampler.dataset)
 
+    def on_validation_epoch_start(self) -> None:
+        if self.trainer.state.fn == TrainerFn.FITTING and not self.trainer.sanity_checking:
+            self._train_epoch_s = time.perf_counter() - self._epoch_start
+
     def validation_step(self, batch: Batch, batch_idx: int) -> dict[str, Any]:
         pred = self.model(batch)
         keep = self.kept_rows(batch_idx, batch.batch_size)
@@ -222,7 +230,8 @@ class ForecastModule(L.LightningModule):
             self.val_loss.reset()
             if not self.trainer.sanity_checking:
                 train_loss = float(self.train_loss.compute()) if self.train_loss.update_count else float("nan")
-                self.epoch_summary = {"train_loss": train_loss, "lr": self._lr, **self._schedule}
+                self.epoch_summary = {"train_loss": train_loss, "lr": self._lr, "train_epoch_s": self._train_epoch_s,
+                                      **self._schedule}
         self.last_val_metrics = results
         for key, value in results.items():
             # identical on every rank already; every rank logs so that ModelCheckpoint sees the monitor

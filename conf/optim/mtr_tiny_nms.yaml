@@ -1,0 +1,3 @@
+# vanilla MTR at the CPU size trains exactly as mtr_tiny
+defaults:
+  - mtr_tiny

@@ -1,0 +1,74 @@
+"""The report builders of benchmarks/: the performance table reads what the benchmarks wrote and judges it
+against the goals; the study's grid launches one tagged run per schedule and keeps the table's own run."""
+
+import json
+import math
+from types import SimpleNamespace
+
+import pytest
+
+from benchmarks import performance_report, study_wta
+
+
+def _write(results, name, rows, date="2026-12-14"):
+    (results / f"{name}.json").write_text(json.dumps({"meta": {"machine": "cpu-x", "date": date}, "rows": rows}))
+
+
+def test_performance_report_judges_each_number_against_its_goal(tmp_path):
+    _write(tmp_path, "data", [{"preset": "wayformer", "vs_unitraj": 0.1, "samples_per_s_per_core": 500.0,
+                               "read_samples_per_s_0w": 400.0},
+                              {"preset": "mtr", "vs_unitraj": 0.35}])
+    text = performance_report.build(tmp_path)
+    lines = {ln.split(" | ")[1]: ln for ln in text.splitlines() if ln.startswith("| cache") or ln.startswith("| loss")}
+    assert "0.1 x UniTraj" in lines["bytes / sample, Wayformer sizes"] and "**yes**" in lines[
+        "bytes / sample, Wayformer sizes"]
+    assert "**no**" in lines["bytes / sample, MTR sizes"]  # 0.35 > 0.2
+    assert "cpu-x, 2026-12-14" in lines["bytes / sample, MTR sizes"]
+    # a benchmark that has not run is reported as such, with the command that measures it
+    k6 = lines["aWTA objective fwd+bwd, K = 6 (CPU time)"]
+    assert "not measured" in k6 and "`python -m benchmarks.bench_losses`" in k6
+
+
+def test_performance_report_marks_a_missing_row(tmp_path):
+    _write(tmp_path, "models", [{"config": "wayformer", "bf16_autocast": False, "step_s": 7.5,
+                                 "peak_rss_bytes": 2.0e9}])
+    text = performance_report.build(tmp_path)
+    step = next(ln for ln in text.splitlines() if "Wayformer paper size, batch 32, fp32 |" in ln)
+    rss = next(ln for ln in text.splitlines() if "fp32, peak RSS" in ln)
+    mtr = next(ln for ln in text.splitlines() if "MTR paper size (6 queries), batch 32, fp32" in ln)
+    assert "7.5 s" in step and "**no**" in step  # goal <= 6 s
+    assert "2 GB" in rss and "**yes**" in rss
+    assert "no row" in mtr
+
+
+def _args(**kw):
+    base = dict(seeds=[0], models=["wayformer_tiny"], T0s=[2.0, 10.0], rhos=[0.5, 0.65], linear=True,
+                epochs=10, T0=10.0, rho=0.65)
+    return SimpleNamespace(**{**base, **kw})
+
+
+def test_grid_runs_every_schedule_once(monkeypatch):
+    seen = []
+    monkeypatch.setattr(study_wta, "_pool", lambda jobs, args: seen.extend(jobs) or 0)
+    assert study_wta.cmd_grid(_args()) == 0
+    tags = [j[4] for j in seen]
+    # 2 x 2 exponential schedules + one linear per T0; (10, 0.65) is the main table's aWTA run (no tag)
+    assert tags == ["_T2_rho0.5", "_T2_rho0.65", "_T2_linear", "_T10_rho0.5", "", "_T10_linear"]
+    assert all(j[1] == "awta" for j in seen)
+    assert seen[2][3] == ("loss.T0=2.0", "loss.schedule=linear", "loss.linear_end=10")
+    assert seen[0][3] == ("loss.T0=2.0", "loss.rho=0.5", "loss.schedule=exp")
+    assert [study_wta.is_grid(f"awta{t}") for t in tags] == [True, True, True, True, False, True]
+
+
+def test_summary_counts_hypotheses_and_branches():
+    import numpy as np
+
+    ev = {"winner": np.array([0, 0, 1, 2]), "minFDE": np.array([1.0, 2.0, 3.0, 4.0]),
+          "minADE": np.ones(4), "miss": np.array([0.0, 1.0, 1.0, 0.0]), "brier": np.ones(4),
+          "cover": np.array([1.0, 0.0, 1.0, 1.0]), "label": np.array([0, 0, 1, 3])}
+    row = study_wta.summarise(ev)
+    # winners 0, 0, 1, 2: shares 1/2, 1/4, 1/4 -> exp(entropy) = 2^1.5
+    assert row["eff_hyp"] == pytest.approx(2 ** 1.5)
+    assert row["minFDE6"] == 2.5 and row["covered"] == 0.75
+    assert row["MR_branch0"] == 0.5 and row["MR_branch1"] == 1.0 and math.isnan(row["MR_branch2"])
+    assert row["n_branch3"] == 1
