@@ -171,7 +171,9 @@ def evaluate_run(path: Path) -> dict:
     cache = path / "eval.npz"
     ckpt = path / "checkpoints" / "last.ckpt"
     if cache.is_file() and cache.stat().st_mtime >= ckpt.stat().st_mtime:
-        return dict(np.load(cache))
+        ev = dict(np.load(cache))
+        if "cv_fde" in ev:
+            return ev
     import torch
 
     from unitraj_awta.metrics import forecasting_metrics
@@ -182,7 +184,7 @@ def evaluate_run(path: Path) -> dict:
     dm = datamodule_for(module, {"synthetic": None, "val_batch_size": 64})
     dm.setup("validate")
     parts: dict[str, list] = {k: [] for k in ("minFDE", "minADE", "miss", "brier", "winner", "cover", "label",
-                                              "trajs", "probs", "index")}
+                                              "trajs", "probs", "index", "cv_fde")}
     with torch.no_grad():
         for batch in dm.val_dataloader():
             sel = module.model.select_modes(module.model(batch), k=6)
@@ -201,6 +203,7 @@ def evaluate_run(path: Path) -> dict:
             parts["trajs"].append(trajs)
             parts["probs"].append(probs)
             parts["index"].append(batch.sample_index)
+            parts["cv_fde"].append(batch.kalman_difficulty)  # a constant-velocity forecast's FDE
     out = {k: torch.cat(v).numpy() for k, v in parts.items()}
     np.savez(cache, **out)
     return out
@@ -243,11 +246,11 @@ def is_grid(loss: str) -> bool:
     return "_T" in loss
 
 
-def _table(table: dict, cols: list[str], keys: list[tuple[str, str]]) -> list[str]:
-    lines = ["| model | loss | seeds | " + " | ".join(cols) + " |", "|---|---|---|" + "---|" * len(cols)]
+def _table(table: dict, cols: list[str], keys: list[tuple[str, str]], epochs: dict) -> list[str]:
+    lines = ["| model | loss | epochs | seeds | " + " | ".join(cols) + " |", "|---|---|---|---|" + "---|" * len(cols)]
     for key in keys:
         rows = table[key]
-        lines.append(f"| {key[0]} | {key[1]} | {len(rows)} | " +
+        lines.append(f"| {key[0]} | {key[1]} | {epochs[key]} | {len(rows)} | " +
                      " | ".join(_fmt([r[c] for r in rows], 3 if c.startswith(("MR", "cov")) else 2) for c in cols)
                      + " |")
     return lines
@@ -288,10 +291,14 @@ def cmd_report(args: argparse.Namespace) -> int:
     cols = ["minADE6", "minFDE6", "MR", "brier_minFDE6", "eff_hyp", "covered",
             "MR_branch0", "MR_branch1", "MR_branch2", "MR_branch3"]
     main_keys = sorted(k for k in table if not is_grid(k[1]) and not k[0].endswith("_nms"))
-    lines = _table(table, cols, main_keys)
+    lines = _table(table, cols, main_keys, {k: settings[k]["epochs"] for k in main_keys})
     n_branch = {b: table[main_keys[0]][0][f"n_branch{b}"] for b in range(4)} if main_keys else {}
     lines += ["", "Validation samples per branch (0 straight … 3 U-turn): " +
               ", ".join(f"{b}: {int(n)}" for b, n in n_branch.items())]
+    if main_keys:
+        cv = evals[next(k for k in evals if k[:2] == main_keys[0])]["cv_fde"]
+        lines.append(f"Constant-velocity reference (one hypothesis, Kalman filter on the history): FDE {cv.mean():.2f} m, "
+                     f"MR@2m {(cv > 2.0).mean():.3f}.")
     text = "\n".join(lines)
     (out / "table.md").write_text(text + "\n")
     json.dump({f"{m}/{lo}": {"settings": settings[(m, lo)], "runs": rows} for (m, lo), rows in table.items()},
@@ -317,25 +324,27 @@ def _sensitivity(plt, table, settings, evals, out: Path) -> str:
     a heatmap of minFDE6, and the phase-transition plot (val minFDE6 against the temperature)."""
     keys = sorted((k for k, st in settings.items() if st["method"] == "awta" and st["regression"] == "nll"),
                   key=lambda k: (k[0], settings[k]["schedule"], settings[k]["T0"], settings[k]["rho"]))
-    lines = ["| model | schedule | T0 (m of ADE) | rho | T at the last epoch (m) | seeds | minFDE6 | MR | eff_hyp |",
-             "|---|---|---|---|---|---|---|---|---|"]
+    lines = ["| model | schedule | T0 (m of ADE) | rho | epochs | T at the last epoch (m) | seeds | minFDE6 | MR | eff_hyp |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
     for k in keys:
         st, rows = settings[k], table[k]
         e = st["epochs"] - 1
         T_end = st["T0"] * st["rho"] ** e if st["schedule"] == "exp" else max(st["T0"] * (1 - e / st["epochs"]), 0.0)
         lines.append(f"| {k[0]} | {st['schedule']} | {st['T0']:g} | {st['rho'] if st['schedule'] == 'exp' else '-'} | "
-                     f"{T_end:.3g} | {len(rows)} | {_fmt([r['minFDE6'] for r in rows])} | "
+                     f"{st['epochs']} | {T_end:.3g} | {len(rows)} | {_fmt([r['minFDE6'] for r in rows])} | "
                      f"{_fmt([r['MR'] for r in rows], 3)} | {_fmt([r['eff_hyp'] for r in rows])} |")
     for model in sorted({m for m, _ in keys}):
         if (model, "wta") in table:
-            lines.append(f"| {model} | WTA (reference) | - | - | 0 | {len(table[(model, 'wta')])} | "
+            lines.append(f"| {model} | WTA (reference) | - | - | {settings[(model, 'wta')]['epochs']} | 0 | "
+                         f"{len(table[(model, 'wta')])} | "
                          f"{_fmt([r['minFDE6'] for r in table[(model, 'wta')]])} | "
                          f"{_fmt([r['MR'] for r in table[(model, 'wta')]], 3)} | "
                          f"{_fmt([r['eff_hyp'] for r in table[(model, 'wta')]])} |")
     text = "\n".join(lines)
     (out / "sensitivity.md").write_text(text + "\n")
 
-    exp_keys = [k for k in keys if settings[k]["schedule"] == "exp"]
+    budget = max(set(st["epochs"] for st in settings.values()), key=[st["epochs"] for st in settings.values()].count)
+    exp_keys = [k for k in keys if settings[k]["schedule"] == "exp" and settings[k]["epochs"] == budget]
     models = sorted({m for m, _ in exp_keys})
     if models:
         fig, axes = plt.subplots(1, len(models), figsize=(5.5 * len(models), 4.2), squeeze=False)

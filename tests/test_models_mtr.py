@@ -168,3 +168,42 @@ def test_map_collection_follows_each_layers_predicted_trajectory(monkeypatch):
     torch.testing.assert_close(layers[0][0], pred.anchors[:, :, None, :])
     for i in range(1, 6):
         torch.testing.assert_close(layers[i][0], pred.layer_trajs[i - 1][..., 0:2])
+
+
+def _mode_spread(model, batch) -> list[float]:
+    """Mean over samples of the std over modes of each decoder layer's endpoints (m)."""
+    with torch.no_grad():
+        pred = model.eval()(batch)
+    return [float(t[:, :, -1, 0:2].std(dim=1).mean()) for t in pred.layer_trajs]
+
+
+def test_zero_query_content_starts_the_modes_together_and_random_apart():
+    batch = random_batch(8, num_agents=6, num_polylines=24, num_points=20, seed=3)
+    zeros = _mode_spread(build("mtr_tiny", seed=0), batch)
+    rand = _mode_spread(build("mtr_tiny", seed=0, query_init="random"), batch)
+    # MTR's zero content: the 6 queries differ only in their attention logits, so the last layer's
+    # endpoints start within centimetres; learned random content starts them apart
+    assert zeros[-1] < 0.05
+    assert rand[-1] > 10 * zeros[-1]
+    assert build("mtr_tiny", query_init="random").decoder.query_content.shape == (6, 48)
+    from unitraj_awta.models.mtr_decoder import MTRDecoder
+
+    with pytest.raises(ValueError, match="query_init"):
+        MTRDecoder(16, 5, dim=16, map_dim=16, num_heads=2, query_init="learned")
+
+
+def test_traj_scale_multiplies_metres_and_velocities_only():
+    from unitraj_awta.models.mtr_decoder import DenseFutureHead, channel_scale
+
+    assert channel_scale(10.0).tolist() == [10.0, 10.0, 1.0, 1.0, 1.0, 10.0, 10.0]
+    heads = []
+    for scale in (1.0, 10.0):
+        torch.manual_seed(0)
+        heads.append(DenseFutureHead(16, 5, traj_scale=scale))
+    feat, pos = torch.randn(2, 3, 16), torch.randn(2, 3, 2) * 20
+    valid = torch.ones(2, 3, dtype=torch.bool)
+    (_, d1), (_, d10) = (h(feat, pos, valid) for h in heads)
+    off1, off10 = d1[..., 0:2] - pos[:, :, None], d10[..., 0:2] - pos[:, :, None]
+    torch.testing.assert_close(off10, 10 * off1, rtol=1e-5, atol=1e-4)  # offsets from the current position
+    torch.testing.assert_close(d10[..., 2:5], d1[..., 2:5])  # log sigma, rho untouched
+    torch.testing.assert_close(d10[..., 5:7], 10 * d1[..., 5:7], rtol=1e-5, atol=1e-4)

@@ -29,3 +29,5 @@ dropout: 0.1
 nms: false
 nms_threshold: 2.5
 renormalize: true
+traj_scale: 1.0           # metres per unit of the regression heads' output (1 = the paper)
+query_init: zeros         # zeros (MTR) | random (learned initial query content)

@@ -28,3 +28,5 @@ dropout: 0.1
 nms: true
 nms_threshold: 2.5
 renormalize: true         # false: raw 64-way probabilities of the kept modes (the paper)
+traj_scale: 1.0           # metres per unit of the regression heads' output (1 = the paper)
+query_init: zeros         # zeros (MTR) | random (learned initial query content)

@@ -28,3 +28,5 @@ dropout: 0.0
 nms: false
 nms_threshold: 2.5
 renormalize: true
+traj_scale: 10.0          # metres per unit of the heads' output: a 10-epoch CPU run cannot grow O(1) outputs to ~100 m
+query_init: zeros         # zeros (MTR) | random (learned initial query content)

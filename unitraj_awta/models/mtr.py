@@ -44,6 +44,9 @@ class MTR(nn.Module):
         dropout: on residual branches.
         nms: select_modes uses NMS (threshold nms_threshold, metres on endpoints) instead of top-k;
         renormalize: NMS scores divided by their sum (False: the raw probabilities, as the paper).
+        traj_scale: metres (and m/s) per unit of the regression heads' output; 1 = the paper's MTR, ~10
+            lets a short CPU run reach the scale of the futures (the tiny config).
+        query_init: 'zeros' (MTR) or 'random' (learned initial query content; see `MTRDecoder`).
     """
 
     def __init__(self, agent_feat_dim: int, map_feat_dim: int, past_len: int, future_len: int,
@@ -54,7 +57,8 @@ class MTR(nn.Module):
                  d_decoder: int = 512, d_map_decoder: int = 256, decoder_layers: int = 6, decoder_heads: int = 8,
                  num_base_polylines: int = 256, num_waypoint_polylines: int = 128,
                  map_center_offset: Sequence[float] = (30.0, 0.0), dropout: float = 0.1,
-                 nms: bool = False, nms_threshold: float = 2.5, renormalize: bool = True):
+                 nms: bool = False, nms_threshold: float = 2.5, renormalize: bool = True,
+                 traj_scale: float = 1.0, query_init: str = "zeros"):
         super().__init__()
         self.agent_feat_dim, self.past_len, self.future_len = agent_feat_dim, past_len, future_len
         self.nms, self.nms_threshold, self.renormalize = nms, nms_threshold, renormalize
@@ -66,7 +70,8 @@ class MTR(nn.Module):
                                   map_hidden, map_layers, map_pre_layers, dropout)
         self.decoder = MTRDecoder(d_encoder, future_len, d_decoder, d_map_decoder, decoder_layers,
                                   decoder_heads, dropout, num_base_polylines, num_waypoint_polylines,
-                                  tuple(float(v) for v in map_center_offset))
+                                  tuple(float(v) for v in map_center_offset), traj_scale,
+                                  int(self.intention_points.shape[1]), query_init)
 
     @property
     def num_queries(self) -> int:

@@ -63,9 +63,10 @@ class QueryDecoderLayer(nn.Module):
 class DenseFutureHead(nn.Module):
     """Single-mode future of every agent, fed back into the agent features (MTR)."""
 
-    def __init__(self, dim: int, future_len: int):
+    def __init__(self, dim: int, future_len: int, traj_scale: float = 1.0):
         super().__init__()
         self.future_len = future_len
+        self.register_buffer("channel_scale", channel_scale(traj_scale), persistent=False)
         self.pos_mlp = mlp([2, dim, dim, dim], norm=False)
         self.head = mlp([2 * dim, dim, dim, future_len * 7])
         self.future_mlp = mlp([4 * future_len, dim, dim, dim], norm=False)
@@ -75,13 +76,23 @@ class DenseFutureHead(nn.Module):
         """feat [B, N, d], pos [B, N, 2], valid [B, N] -> (feat [B, N, d], dense [B, N, T, 7]), 0 if invalid."""
         B, N, _ = feat.shape
         out = self.head(torch.cat([self.pos_mlp(pos), feat], dim=-1))
-        out = out.view(B, N, self.future_len, 7)
+        out = out.view(B, N, self.future_len, 7) * self.channel_scale.to(out.dtype)
         xy = out[..., 0:2] + pos[:, :, None, :]  # offsets from the current position, in >= pos precision
         rest = out[..., 2:].to(xy.dtype)
         dense = torch.cat([xy, rest], dim=-1) * valid[:, :, None, None].to(xy.dtype)
         future = torch.cat([xy, rest[..., 3:5]], dim=-1).flatten(2)  # x, y, vx, vy
         feat = self.fusion(torch.cat([feat, self.future_mlp(future)], dim=-1))
         return feat * valid.unsqueeze(-1).to(feat.dtype), dense
+
+
+def channel_scale(traj_scale: float) -> Tensor:
+    """[7] output multipliers: metres and m/s in units of `traj_scale`, log sigma and rho as they are.
+
+    The heads end in a Linear after a LayerNorm, so their raw outputs start O(1); futures reach ~100 m,
+    and a short (CPU) run does not have the steps to grow the last weights that far. A scale of ~10 m
+    reparameterises the output without changing what the model can express (1.0 = the paper's MTR)."""
+    s = float(traj_scale)
+    return torch.tensor([s, s, 1.0, 1.0, 1.0, s, s])
 
 
 @torch.no_grad()
@@ -124,20 +135,32 @@ class MTRDecoder(nn.Module):
         num_layers, num_heads: decoder layers and heads (ff width 4 x).
         num_base_polylines: polylines nearest `map_center_offset` that every query sees;
         num_waypoint_polylines: polylines nearest each query's current trajectory, added per layer.
+        traj_scale: metres per unit of the regression heads' raw output (see `channel_scale`).
+        num_queries, query_init: 'zeros' = MTR's zero initial query content; 'random' = a learned
+            [num_queries, dim] content, initialised N(0, 1).
     """
 
     def __init__(self, in_dim: int, future_len: int, dim: int = 512, map_dim: int = 256, num_layers: int = 6,
                  num_heads: int = 8, dropout: float = 0.1, num_base_polylines: int = 256,
-                 num_waypoint_polylines: int = 128, map_center_offset: tuple[float, float] = (30.0, 0.0)):
+                 num_waypoint_polylines: int = 128, map_center_offset: tuple[float, float] = (30.0, 0.0),
+                 traj_scale: float = 1.0, num_queries: int = 6, query_init: str = "zeros"):
         super().__init__()
         self.dim, self.map_dim, self.future_len = dim, map_dim, future_len
+        if query_init not in ("zeros", "random"):
+            raise ValueError(f"query_init must be 'zeros' (MTR) or 'random', got {query_init!r}")
+        # MTR starts every query's content at zero: the queries then differ only through their
+        # intention-point embeddings in the attention logits, and their first trajectories lie ~1 cm apart
+        # (prediction-assigned losses cannot tell them apart). 'random' learns a per-query content
+        # from N(0, 1) instead, as Wayformer's learned queries.
+        self.query_content = nn.Parameter(torch.randn(num_queries, dim)) if query_init == "random" else None
         self.num_base, self.num_waypoint = num_base_polylines, num_waypoint_polylines
         self.register_buffer("map_center_offset", torch.tensor(map_center_offset, dtype=torch.float32),
                              persistent=False)
         self.in_proj_center = mlp([in_dim, dim, dim], norm=False)
         self.in_proj_agent = mlp([in_dim, dim, dim], norm=False)
         self.in_proj_map = mlp([in_dim, map_dim, map_dim], norm=False)
-        self.dense = DenseFutureHead(dim, future_len)
+        self.dense = DenseFutureHead(dim, future_len, traj_scale)
+        self.register_buffer("channel_scale", channel_scale(traj_scale), persistent=False)
         self.query_mlp = mlp([dim, dim, dim])
         self.agent_layers = nn.ModuleList(QueryDecoderLayer(dim, num_heads, 4 * dim, dropout, i == 0)
                                           for i in range(num_layers))
@@ -181,7 +204,10 @@ class MTRDecoder(nn.Module):
         base = self.base_polylines(map_pos, map_valid)
         center = center[:, None, :].expand(B, K, -1)
 
-        content = torch.zeros(B, K, self.dim, device=anchors.device, dtype=dtype)
+        if self.query_content is None:
+            content = torch.zeros(B, K, self.dim, device=anchors.device, dtype=dtype)
+        else:
+            content = self.query_content.to(dtype)[None].expand(B, -1, -1)
         query_center = anchors  # [B, K, 2]: anchor, then each layer's predicted endpoint
         waypoints = anchors[:, :, None, :]  # [B, K, W, 2]
         layer_trajs, layer_logits = [], []
@@ -193,7 +219,7 @@ class MTRDecoder(nn.Module):
                                          sine_embedding(query_center, self.map_dim).to(dtype),
                                          road, map_pos_embed, map_mask)
             content = self.fusion[i](torch.cat([center, agent_out, map_out], dim=-1))
-            trajs = self.reg_heads[i](content).view(B, K, self.future_len, 7)
+            trajs = self.reg_heads[i](content).view(B, K, self.future_len, 7) * self.channel_scale.to(dtype)
             logits = self.cls_heads[i](content).squeeze(-1)
             layer_trajs.append(trajs)
             layer_logits.append(logits)
