@@ -42,8 +42,12 @@ STUDY := $(BIN)/python -m benchmarks.study_wta
 study: install
 	$(STUDY) run
 	$(STUDY) run --models wayformer_tiny --losses wta awta --set loss.regression=l2 --tag _l2
-	$(STUDY) grid --models wayformer_tiny --seeds 0
-	$(STUDY) run --models mtr_tiny_nms --losses wta --set loss.assign=anchor --tag _anchor
+	$(STUDY) grid --models wayformer_tiny
+	$(STUDY) grid --models wayformer_tiny --seeds 0 --linear
+	$(STUDY) grid --models wayformer_tiny --seeds 0 1 --T0s 2 --rhos 0.6
+	$(STUDY) run --models mtr_tiny_nms --losses wta --seeds 0 --set loss.assign=anchor --tag _anchor
+	$(STUDY) run --models wayformer_tiny --losses wta --seeds 0 --epochs 30 --tag _e30
+	$(STUDY) run --models wayformer_tiny --losses awta --seeds 0 --epochs 30 --T0 10 --rho 0.834 --tag _e30_T10_rho0.834
 	$(STUDY) report
 
 study-report: install

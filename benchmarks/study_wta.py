@@ -314,9 +314,27 @@ def cmd_report(args: argparse.Namespace) -> int:
             continue
         _scene_grid(plt, pair, model, out / f"wta_vs_awta_{model}.png")
     print(sens + "\n\n" + few)
+    if args.benchmarks:
+        fill_blocks(Path(args.benchmarks), {"table": text, "sensitivity": sens, "fewer_hypotheses": few})
     print(f"wrote {out}/table.md, table.json, sensitivity.md, sensitivity.png, awta_phase.png, "
           "fewer_hypotheses.md, learning_curves.png, wta_vs_awta_*.png")
     return 0
+
+
+def fill_blocks(path: Path, blocks: dict[str, str]) -> None:
+    """Replace the text between `<!-- study:NAME -->` and `<!-- /study:NAME -->` in `path` (BENCHMARKS.md),
+    so the tables there are the ones the report just computed. Missing markers are left alone."""
+    if not path.is_file():
+        return
+    doc = path.read_text()
+    for name, body in blocks.items():
+        start, end = f"<!-- study:{name} -->", f"<!-- /study:{name} -->"
+        i, j = doc.find(start), doc.find(end)
+        if i >= 0 and j > i:
+            doc = doc[:i + len(start)] + "\n" + body.strip() + "\n" + doc[j:]
+    tmp = path.with_suffix(path.suffix + ".tmp")
+    tmp.write_text(doc)
+    tmp.replace(path)
 
 
 def _sensitivity(plt, table, settings, evals, out: Path) -> str:
@@ -345,7 +363,8 @@ def _sensitivity(plt, table, settings, evals, out: Path) -> str:
 
     budget = max(set(st["epochs"] for st in settings.values()), key=[st["epochs"] for st in settings.values()].count)
     exp_keys = [k for k in keys if settings[k]["schedule"] == "exp" and settings[k]["epochs"] == budget]
-    models = sorted({m for m, _ in exp_keys})
+    # a grid needs a few schedules per model; a model with only the table's one aWTA run is left out
+    models = sorted(m for m in {m for m, _ in exp_keys} if sum(k[0] == m for k in exp_keys) >= 3)
     if models:
         fig, axes = plt.subplots(1, len(models), figsize=(5.5 * len(models), 4.2), squeeze=False)
         for ax, model in zip(axes[0], models):
@@ -497,6 +516,8 @@ def main(argv: list[str] | None = None) -> int:
     g.add_argument("--linear", action="store_true", help="also the linear schedule from each T0")
     rep = sub.add_parser("report")
     rep.add_argument("--out", default=str(ROOT / "docs" / "study"))
+    rep.add_argument("--benchmarks", default=str(ROOT / "BENCHMARKS.md"),
+                     help="fill its <!-- study:NAME --> blocks with the tables ('' = leave it alone)")
     args = ap.parse_args(argv)
     return {"run": cmd_run, "grid": cmd_grid, "report": cmd_report}[args.cmd](args)
 

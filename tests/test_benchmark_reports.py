@@ -72,3 +72,12 @@ def test_summary_counts_hypotheses_and_branches():
     assert row["minFDE6"] == 2.5 and row["covered"] == 0.75
     assert row["MR_branch0"] == 0.5 and row["MR_branch1"] == 1.0 and math.isnan(row["MR_branch2"])
     assert row["n_branch3"] == 1
+
+
+def test_report_fills_only_its_marked_blocks(tmp_path):
+    doc = tmp_path / "B.md"
+    doc.write_text("intro\n<!-- study:table -->\nold\n<!-- /study:table -->\nmiddle\n"
+                   "<!-- study:other -->\nkeep\n<!-- /study:other -->\n")
+    study_wta.fill_blocks(doc, {"table": "| new |", "sensitivity": "unused"})
+    assert doc.read_text() == ("intro\n<!-- study:table -->\n| new |\n<!-- /study:table -->\nmiddle\n"
+                               "<!-- study:other -->\nkeep\n<!-- /study:other -->\n")
