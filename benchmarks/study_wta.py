@@ -456,7 +456,7 @@ def _learning_curves(plt, evals, main_keys, out: Path) -> None:
 
 
 def _scene_grid(plt, pair, model: str, path: Path, n: int = 4) -> None:
-    """Rows: WTA, aWTA; columns: the same validation samples (rare branches first)."""
+    """Rows: WTA, aWTA; columns: the same validation samples, one per branch (rarest first)."""
     from unitraj_awta.data.dataset import collate_samples
     from unitraj_awta.module import datamodule_for, load_module
 
@@ -464,7 +464,8 @@ def _scene_grid(plt, pair, model: str, path: Path, n: int = 4) -> None:
     dm.setup("validate")
     ds = dm.datasets["val"]
     ev0 = pair[0][1]
-    order = np.argsort(-ev0["label"], kind="stable")[:n]
+    # one sample of each branch, the rarest first (U-turn, left, right, straight)
+    order = [int(np.flatnonzero(ev0["label"] == b)[0]) for b in (3, 2, 1, 0) if (ev0["label"] == b).any()][:n]
     fig, axes = plt.subplots(2, n, figsize=(4 * n, 8), squeeze=False)
     for row, (loss, ev) in enumerate(pair):
         for col, k in enumerate(order):
