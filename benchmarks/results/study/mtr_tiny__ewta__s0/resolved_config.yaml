@@ -1,7 +1,7 @@
 seed: 0
 ckpt_path: null
 run_dir: /work/main/benchmarks/results/study/mtr_tiny__ewta__s0
-run_name: callbacks.plots=null,data.synthetic.seed=0,data.synthetic.train_scenes=500,data.synthetic.val_scenes=120,data=synthetic,logger=csv,loss=ewta,model=mtr_tiny,seed=0,trainer.enable_model_summary=False,trainer.enable_progress_bar=False,trainer.max_epochs=10
+run_name: callbacks.plots=null,data.synthetic.seed=0,data.synthetic.train_scenes=500,data.synthetic.val_scenes=120,data=synthetic,logger=csv,loss=ewta,model.intention_points=/work/main/data/study/intention_points_64_synthetic_s0_n500_120_a32_m384_p30.npz,model=mtr_tiny,seed=0,trainer.enable_model_summary=False,trainer.enable_progress_bar=False,trainer.max_epochs=10
 module:
   num_modes: 6
   miss_threshold: 2.0
@@ -76,19 +76,7 @@ model:
   map_feat_dim: 29
   past_len: 21
   future_len: 60
-  intention_points:
-  - - 139.33
-    - 0.24
-  - - 33.74
-    - -17.87
-  - - 39.37
-    - 28.96
-  - - 10.73
-    - 10.22
-  - - 81.27
-    - 1.06
-  - - 194.08
-    - 1.16
+  intention_points: /work/main/data/study/intention_points_64_synthetic_s0_n500_120_a32_m384_p30.npz
   num_queries: 6
   d_encoder: 48
   encoder_layers: 2
@@ -113,6 +101,8 @@ model:
   nms: false
   nms_threshold: 2.5
   renormalize: true
+  traj_scale: 10.0
+  query_init: zeros
 optim:
   optimizer:
     _target_: torch.optim.AdamW
@@ -121,10 +111,10 @@ optim:
   scheduler:
     _target_: unitraj_awta.optim.step_decay
     milestones:
-    - 44
-    - 48
-    - 56
-    - 58
+    - 4
+    - 6
+    - 8
+    - 9
     gamma: 0.5
     min_lr: 5.0e-05
   interval: epoch

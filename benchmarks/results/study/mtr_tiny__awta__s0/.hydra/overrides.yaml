@@ -11,5 +11,8 @@
 - trainer.enable_model_summary=False
 - logger=csv
 - callbacks.plots=null
+- model.intention_points=/work/main/data/study/intention_points_64_synthetic_s0_n500_120_a32_m384_p30.npz
 - loss.T0=10.0
 - loss.rho=0.65
+- loss.schedule=exp
+- loss.linear_end=10

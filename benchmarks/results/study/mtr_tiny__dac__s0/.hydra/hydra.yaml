@@ -127,10 +127,11 @@ hydra:
     - trainer.enable_model_summary=False
     - logger=csv
     - callbacks.plots=null
+    - model.intention_points=/work/main/data/study/intention_points_64_synthetic_s0_n500_120_a32_m384_p30.npz
   job:
     name: train
     chdir: false
-    override_dirname: callbacks.plots=null,data.synthetic.seed=0,data.synthetic.train_scenes=500,data.synthetic.val_scenes=120,data=synthetic,logger=csv,loss=dac,model=mtr_tiny,seed=0,trainer.enable_model_summary=False,trainer.enable_progress_bar=False,trainer.max_epochs=10
+    override_dirname: callbacks.plots=null,data.synthetic.seed=0,data.synthetic.train_scenes=500,data.synthetic.val_scenes=120,data=synthetic,logger=csv,loss=dac,model.intention_points=/work/main/data/study/intention_points_64_synthetic_s0_n500_120_a32_m384_p30.npz,model=mtr_tiny,seed=0,trainer.enable_model_summary=False,trainer.enable_progress_bar=False,trainer.max_epochs=10
     id: '0'
     num: 0
     config_name: train

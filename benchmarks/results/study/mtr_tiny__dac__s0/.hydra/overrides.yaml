@@ -11,3 +11,4 @@
 - trainer.enable_model_summary=False
 - logger=csv
 - callbacks.plots=null
+- model.intention_points=/work/main/data/study/intention_points_64_synthetic_s0_n500_120_a32_m384_p30.npz

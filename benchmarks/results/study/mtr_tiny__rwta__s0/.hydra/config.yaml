@@ -76,19 +76,7 @@ model:
   map_feat_dim: ${data.map_feat_dim}
   past_len: ${data.past_len}
   future_len: ${data.future_len}
-  intention_points:
-  - - 139.33
-    - 0.24
-  - - 33.74
-    - -17.87
-  - - 39.37
-    - 28.96
-  - - 10.73
-    - 10.22
-  - - 81.27
-    - 1.06
-  - - 194.08
-    - 1.16
+  intention_points: /work/main/data/study/intention_points_64_synthetic_s0_n500_120_a32_m384_p30.npz
   num_queries: 6
   d_encoder: 48
   encoder_layers: 2
@@ -113,6 +101,8 @@ model:
   nms: false
   nms_threshold: 2.5
   renormalize: true
+  traj_scale: 10.0
+  query_init: zeros
 optim:
   optimizer:
     _target_: torch.optim.AdamW
@@ -121,10 +111,10 @@ optim:
   scheduler:
     _target_: unitraj_awta.optim.step_decay
     milestones:
-    - 44
-    - 48
-    - 56
-    - 58
+    - 4
+    - 6
+    - 8
+    - 9
     gamma: 0.5
     min_lr: 5.0e-05
   interval: epoch
