@@ -396,12 +396,16 @@ def _sensitivity(plt, table, settings, evals, out: Path) -> str:
         # drops at the same T, whatever T0 and rho
         fig, axes = plt.subplots(1, len(models), figsize=(6.5 * len(models), 4.2), squeeze=False)
         for ax, model in zip(axes[0], models):
-            for k in [k for k in keys if k[0] == model]:
+            mk = [k for k in keys if k[0] == model]
+            colours = plt.get_cmap("tab20")(np.linspace(0, 1, max(len(mk), 1)))
+            for colour, k in zip(colours, mk):
                 for hist in _histories(evals, *k)[:1]:
                     T = [h.get("temperature", math.nan) for h in hist]
                     st = settings[k]
                     label = f"T0={st['T0']:g} " + (f"rho={st['rho']:g}" if st["schedule"] == "exp" else "linear")
-                    ax.semilogx(T, [h["minFDE6"] for h in hist], marker=".", label=label)
+                    label += f" ({st['epochs']} ep)" if st["epochs"] != budget else ""
+                    ax.semilogx(T, [h["minFDE6"] for h in hist], marker=".", label=label, color=colour,
+                                linestyle="--" if st["schedule"] == "linear" else "-")
             ax.invert_xaxis()
             ax.set_xlabel("temperature T of the epoch (m of ADE, falling to the right)")
             ax.set_ylabel("val minFDE6 after the epoch (m)")
