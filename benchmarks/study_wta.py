@@ -52,20 +52,10 @@ def study_overrides(args: argparse.Namespace) -> list[str]:
     ]
 
 
-def schedule_overrides(args: argparse.Namespace, T0: float | None = None, rho: float | None = None) -> list[str]:
+def schedule_overrides(args: argparse.Namespace) -> list[str]:
     """aWTA's temperature schedule (only aWTA runs get these)."""
-    T0 = args.T0 if T0 is None else T0
-    rho = args.rho if rho is None else rho
-    return [f"loss.T0={T0}", f"loss.rho={rho}", f"loss.schedule={args.schedule}", f"loss.linear_end={args.epochs}"]
-
-
-def split_dir(args: argparse.Namespace) -> Path:
-    """The study's training split (the folder name the synthetic data config gives it)."""
-    from hydra import compose, initialize_config_dir
-
-    with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base=None):
-        cfg = compose("train", overrides=study_overrides(args))
-    return Path(cfg.data.train_dir)
+    return [f"loss.T0={args.T0}", f"loss.rho={args.rho}", f"loss.schedule={args.schedule}",
+            f"loss.linear_end={args.epochs}"]
 
 
 def intention_points(args: argparse.Namespace) -> Path:
@@ -73,16 +63,18 @@ def intention_points(args: argparse.Namespace) -> Path:
 
     MTR's own points come from AV2 / WOMD motion (up to ~190 m ahead); the synthetic 6 s futures end
     within ~110 m, so the queries are fitted to the data the study trains on, as a user would do."""
-    out = DATA / f"intention_points_64_{split_dir(args).parent.name}.npz"
+    from hydra import compose, initialize_config_dir
+
+    with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base=None):
+        data_cfg = compose("train", overrides=study_overrides(args)).data
+    train_dir = Path(data_cfg.train_dir)
+    out = DATA / f"intention_points_64_{train_dir.parent.name}.npz"
     if not out.is_file():
-        from hydra import compose, initialize_config_dir
         from hydra.utils import instantiate
 
-        with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base=None):
-            dm = instantiate(compose("train", overrides=study_overrides(args)).data)
-        dm.prepare_data()  # generates the split if missing
+        instantiate(data_cfg).prepare_data()  # generates the split if missing
         subprocess.check_call([sys.executable, "-m", "data_prep", "intention-points", "--cache",
-                               str(split_dir(args)), "--k", "64", "--output", str(out), "--seed", "0"], cwd=ROOT)
+                               str(train_dir), "--k", "64", "--output", str(out), "--seed", "0"], cwd=ROOT)
     return out
 
 
@@ -109,8 +101,9 @@ def _planned_epochs(path: Path) -> int:
 
 
 def launch(model: str, loss: str, seed: int, args: argparse.Namespace, extra: tuple[str, ...] = (),
-           tag: str | None = None) -> tuple[str, int]:
-    """One training run (skipped when finished, resumed from last.ckpt when killed)."""
+           tag: str | None = None, model_args: list[str] | tuple[str, ...] = ()) -> tuple[str, int]:
+    """One training run (skipped when finished, resumed from last.ckpt when killed); `model_args` are
+    the model's overrides (`model_overrides`), made once per model before the runs start."""
     tag = args.tag if tag is None else tag
     out = run_dir(model, loss, seed, tag)
     if finished(out, args.epochs):
@@ -119,7 +112,7 @@ def launch(model: str, loss: str, seed: int, args: argparse.Namespace, extra: tu
     resume = [f"ckpt_path={last}"] if last.is_file() else []
     sched = schedule_overrides(args) if loss == "awta" and not any(e.startswith("loss.T0") for e in extra) else []
     cmd = [sys.executable, "train.py", "-m", f"model={model}", f"loss={loss}", f"seed={seed}",
-           *study_overrides(args), *model_overrides(model, args), *sched, *args.set, *extra, *resume,
+           *study_overrides(args), *model_args, *sched, *args.set, *extra, *resume,
            f"hydra.sweep.dir={out.parent}", f"hydra.sweep.subdir={out.name}"]
     env = dict(os.environ, WANDB_MODE="disabled", OMP_NUM_THREADS="1", MKL_NUM_THREADS="1")
     out.mkdir(parents=True, exist_ok=True)
@@ -129,10 +122,10 @@ def launch(model: str, loss: str, seed: int, args: argparse.Namespace, extra: tu
 
 
 def _pool(jobs: list, args: argparse.Namespace) -> int:
-    if any(m.startswith("mtr") for m, *_ in jobs):
-        intention_points(args)  # once, before the runs start in parallel
+    # once per model, here: the threads below must not compose Hydra configs (a global) at the same time
+    per_model = {m: model_overrides(m, args) for m in {j[0] for j in jobs}}
     with ThreadPoolExecutor(max_workers=args.parallel) as pool:
-        results = list(pool.map(lambda j: launch(*j[:3], args, *j[3:]), jobs))
+        results = list(pool.map(lambda j: launch(*j[:3], args, *j[3:], model_args=per_model[j[0]]), jobs))
     for line, _ in results:
         print(line)
     return 1 if any(rc for _, rc in results) else 0
@@ -269,6 +262,8 @@ def cmd_report(args: argparse.Namespace) -> int:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    from unitraj_awta.module import read_history
+
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     runs = sorted(p for p in RESULTS.glob("*__*__s*") if finished(p, _planned_epochs(p)))
@@ -283,7 +278,7 @@ def cmd_report(args: argparse.Namespace) -> int:
         ev = evaluate_run(p)
         evals[(model, loss, seed)] = ev
         row = summarise(ev)
-        hist = _histories({(model, loss, seed): None}, model, loss)[0]
+        hist = read_history(p / "history.csv")
         row["train_epoch_s"] = float(np.nanmean([h.get("train_epoch_s", math.nan) for h in hist])) \
             if any("train_epoch_s" in h for h in hist) else math.nan
         table.setdefault((model, loss), []).append(row)
@@ -301,8 +296,8 @@ def cmd_report(args: argparse.Namespace) -> int:
                      f"MR@2m {(cv > 2.0).mean():.3f}.")
     text = "\n".join(lines)
     (out / "table.md").write_text(text + "\n")
-    json.dump({f"{m}/{lo}": {"settings": settings[(m, lo)], "runs": rows} for (m, lo), rows in table.items()},
-              open(out / "table.json", "w"), indent=2)
+    (out / "table.json").write_text(json.dumps(
+        {f"{m}/{lo}": {"settings": settings[(m, lo)], "runs": rows} for (m, lo), rows in table.items()}, indent=2))
     print(text)
 
     sens = _sensitivity(plt, table, settings, evals, out)

@@ -81,3 +81,22 @@ def test_report_fills_only_its_marked_blocks(tmp_path):
     study_wta.fill_blocks(doc, {"table": "| new |", "sensitivity": "unused"})
     assert doc.read_text() == ("intro\n<!-- study:table -->\n| new |\n<!-- /study:table -->\nmiddle\n"
                                "<!-- study:other -->\nkeep\n<!-- /study:other -->\n")
+
+
+def test_pool_makes_model_overrides_once_per_model_and_hands_them_to_every_run(monkeypatch, tmp_path):
+    calls, cmds = [], []
+    monkeypatch.setattr(study_wta, "model_overrides", lambda m, args: calls.append(m) or [f"model.x={m}"])
+    monkeypatch.setattr(study_wta, "RESULTS", tmp_path)
+    monkeypatch.setattr(study_wta.subprocess, "call", lambda cmd, **kw: cmds.append(cmd) or 0)
+    args = SimpleNamespace(**_args().__dict__, parallel=2, tag="", set=["trainer.x=1"], schedule="exp",
+                           train_scenes=5, val_scenes=2)
+    jobs = [("mtr_tiny", "wta", 0), ("mtr_tiny", "awta", 0), ("wayformer_tiny", "wta", 1)]
+    assert study_wta._pool(jobs, args) == 0
+    assert sorted(calls) == ["mtr_tiny", "wayformer_tiny"]  # not once per run
+    by_dir = {next(a for a in c if a.startswith("hydra.sweep.subdir=")).split("=")[1]: c for c in cmds}
+    assert set(by_dir) == {"mtr_tiny__wta__s0", "mtr_tiny__awta__s0", "wayformer_tiny__wta__s1"}
+    assert "model.x=mtr_tiny" in by_dir["mtr_tiny__awta__s0"] and "trainer.x=1" in by_dir["mtr_tiny__awta__s0"]
+    assert "model.x=wayformer_tiny" in by_dir["wayformer_tiny__wta__s1"]
+    # only aWTA gets the temperature schedule
+    assert "loss.T0=10.0" in by_dir["mtr_tiny__awta__s0"]
+    assert not any(a.startswith("loss.T0") for a in by_dir["mtr_tiny__wta__s0"])
