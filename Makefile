@@ -36,7 +36,7 @@ lint: install
 bench: install
 	$(BIN)/python -m benchmarks.run_all
 
-# The WTA-family study (issue 7): ~4-8 CPU-minutes a run, 2 at a time; resumable (finished runs are
+# The WTA-family study (issue 7): ~3-11 CPU-minutes a run, 2 at a time; resumable (finished runs are
 # skipped, killed ones resume). `study-report` rebuilds docs/study from the finished runs.
 STUDY := $(BIN)/python -m benchmarks.study_wta
 study: install
