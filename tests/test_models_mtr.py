@@ -207,3 +207,36 @@ def test_traj_scale_multiplies_metres_and_velocities_only():
     torch.testing.assert_close(off10, 10 * off1, rtol=1e-5, atol=1e-4)  # offsets from the current position
     torch.testing.assert_close(d10[..., 2:5], d1[..., 2:5])  # log sigma, rho untouched
     torch.testing.assert_close(d10[..., 5:7], 10 * d1[..., 5:7], rtol=1e-5, atol=1e-4)
+
+
+def test_dense_future_head_sees_only_valid_agents():
+    """The head's batch norm is computed over the valid agents (as MTR): padding cannot shift it."""
+    from unitraj_awta.models.mtr_decoder import DenseFutureHead
+
+    torch.manual_seed(0)
+    head = DenseFutureHead(16, 5, norm="batch").train()
+    feat, pos = torch.randn(2, 4, 16), torch.randn(2, 4, 2) * 20
+    valid = torch.tensor([[True, True, False, True], [True, False, False, True]])
+    junk_feat, junk_pos = feat.clone(), pos.clone()
+    junk_feat[~valid], junk_pos[~valid] = 1e3, -1e3
+    (f1, d1), (f2, d2) = head(feat, pos, valid), head(junk_feat, junk_pos, valid)
+    torch.testing.assert_close(f1, f2)
+    torch.testing.assert_close(d1, d2)
+    assert (d1[~valid] == 0).all() and (f1[~valid] == 0).all() and (d1[valid] != 0).any()
+
+
+def test_mtr_norms_are_batch_as_mtr_or_layer_on_request():
+    from unitraj_awta.models.layers import RowBatchNorm
+
+    def kinds(model):
+        return {type(m) for m in model.modules() if isinstance(m, (RowBatchNorm, torch.nn.LayerNorm))}
+
+    mtr = build("mtr_tiny")
+    assert {type(m) for m in mtr.encoder.agent_encoder.modules()} >= {RowBatchNorm}
+    for part in (mtr.decoder.fusion, mtr.decoder.reg_heads, mtr.decoder.cls_heads, mtr.decoder.query_mlp,
+                 mtr.decoder.dense.head):
+        assert kinds(part) == {RowBatchNorm}
+    layer = build("mtr_tiny", polyline_norm="layer", mlp_norm="layer")
+    assert RowBatchNorm not in kinds(layer)
+    # the attention layers keep their LayerNorms either way
+    assert torch.nn.LayerNorm in kinds(mtr.decoder.agent_layers)

@@ -5,7 +5,14 @@ from __future__ import annotations
 import pytest
 import torch
 
-from unitraj_awta.models.layers import PolylineEncoder, attend, attention_mask, sine_embedding
+from unitraj_awta.models.layers import (
+    PolylineEncoder,
+    RowBatchNorm,
+    attend,
+    attention_mask,
+    mlp,
+    sine_embedding,
+)
 from unitraj_awta.models.local_attention import knn_neighbors, local_attention, neighbor_mask
 from unitraj_awta.models.mtr_decoder import nearest_to_waypoints
 from unitraj_awta.models.nms import batch_nms
@@ -107,6 +114,49 @@ def test_polyline_encoder_pools_only_valid_points():
     alone = enc(x[0:1, 1:2, :2], mask[0:1, 1:2, :2])  # the same polyline without its padding
     torch.testing.assert_close(out[0, 1], alone[0, 0])
     assert (out[1, 2] == 0).all() and (out[0, 0] != 0).any()
+
+
+def test_layer_norm_mlp_keeps_its_bias_and_sees_the_scale_of_its_input():
+    """A bias-free Linear before LayerNorm is blind to scale (LN(W a x) = LN(W x)): a PointNet on raw
+    metres could not tell 10 m/s from 20 m/s. Before a BatchNorm the bias is redundant and dropped."""
+    torch.manual_seed(0)
+    layer = mlp([3, 16, 2])
+    assert layer[0].bias is not None and isinstance(layer[1], torch.nn.LayerNorm)
+    x = torch.randn(5, 3) * 10
+    assert not torch.allclose(layer(x), layer(2 * x))
+    batch = mlp([3, 16, 2], norm="batch")
+    assert batch[0].bias is None and isinstance(batch[1], RowBatchNorm)
+    assert len(mlp([3, 16, 2], norm=False)) == 3  # Linear, ReLU, Linear
+    with pytest.raises(ValueError, match="norm"):
+        mlp([3, 4], norm="group")
+
+
+def test_row_batch_norm_normalises_all_rows_and_keeps_running_stats_for_single_rows():
+    torch.manual_seed(0)
+    bn, ref = RowBatchNorm(4), torch.nn.BatchNorm1d(4)
+    x = torch.randn(3, 5, 4) * 3 + 1
+    torch.testing.assert_close(bn(x), ref(x.reshape(15, 4)).view(3, 5, 4))
+    torch.testing.assert_close(bn.running_mean, ref.running_mean)
+    before = bn.running_mean.clone()
+    for rows in (0, 1):  # no batch statistics: running ones, untouched (BatchNorm1d raises / writes NaN)
+        out = bn(torch.randn(rows, 4))
+        assert out.shape == (rows, 4) and torch.isfinite(out).all()
+    torch.testing.assert_close(bn.running_mean, before)
+    bn.eval()
+    one = torch.randn(1, 4)
+    bn.train()
+    torch.testing.assert_close(bn(one), bn.eval()(one))
+
+
+def test_batch_norm_polyline_encoder_ignores_padded_points_in_training():
+    torch.manual_seed(0)
+    enc = PolylineEncoder(5, 8, 3, 1, 6, norm="batch").train()
+    x = torch.randn(2, 3, 4, 5)
+    mask = torch.ones(2, 3, 4, dtype=torch.bool)
+    mask[0, 1, 2:] = False
+    junk = x.clone()
+    junk[~mask] = 1e4
+    torch.testing.assert_close(enc(x, mask), enc(junk, mask))
 
 
 def test_nearest_to_waypoints_matches_brute_force():

@@ -30,3 +30,5 @@ nms_threshold: 2.5
 renormalize: true         # false: raw 64-way probabilities of the kept modes (the paper)
 traj_scale: 1.0           # metres per unit of the regression heads' output (1 = the paper)
 query_init: zeros         # zeros (MTR) | random (learned initial query content)
+polyline_norm: batch      # PointNet per-point norm: batch (MTR) | layer
+mlp_norm: batch           # decoder MLPs' norm: batch (MTR; amplifies what differs between queries) | layer

@@ -30,3 +30,5 @@ nms_threshold: 2.5
 renormalize: true
 traj_scale: 10.0          # metres per unit of the heads' output: a 10-epoch CPU run cannot grow O(1) outputs to ~100 m
 query_init: zeros         # zeros (MTR) | random (learned initial query content)
+polyline_norm: batch      # PointNet per-point norm: batch (MTR) | layer
+mlp_norm: batch           # decoder MLPs' norm: batch (MTR; amplifies what differs between queries) | layer

@@ -17,21 +17,47 @@ from torch import nn
 Tensor = torch.Tensor
 
 
-def mlp(dims: list[int], norm: bool = True, final_act: bool = False) -> nn.Sequential:
-    """Linear stack dims[0] -> ... -> dims[-1]; hidden layers are Linear + LayerNorm + ReLU.
+class RowBatchNorm(nn.BatchNorm1d):
+    """BatchNorm1d over every row of a [..., C] input (MTR applies its MLPs to [B * K, C] rows).
+
+    Statistics are over all rows in training, so callers pass only valid rows (no padding). With fewer
+    than 2 rows there are no batch statistics: those rows use the running ones and leave them as they are
+    (BatchNorm1d would raise for 1 row and write NaN into the running statistics for 0)."""
+
+    def forward(self, x: Tensor) -> Tensor:
+        rows = x.reshape(-1, x.shape[-1])
+        if self.training and rows.shape[0] < 2:
+            out = F.batch_norm(rows, self.running_mean, self.running_var, self.weight, self.bias,
+                               training=False, eps=self.eps)
+        else:
+            out = super().forward(rows)
+        return out.view(x.shape)
+
+
+def mlp(dims: list[int], norm: bool | str = True, final_act: bool = False) -> nn.Sequential:
+    """Linear stack dims[0] -> ... -> dims[-1]; hidden layers are Linear + norm + ReLU.
 
     The last Linear has no norm / activation unless `final_act` (then it gets them too).
-    LayerNorm instead of MTR's BatchNorm: a sample's output never depends on the rest of its batch.
+    norm: True / "layer" = LayerNorm (a sample's output never depends on the rest of its batch),
+    "batch" = BatchNorm1d over the rows of a [n, C] input (MTR's PointNet), False = none.
+    The Linear keeps its bias before a LayerNorm: LN centres over the features, not over the samples,
+    so the bias is not redundant there; without it Linear + LN is blind to the scale of its input
+    (LN(W a x) = LN(W x)), and a PointNet on raw metres could not tell 10 m/s from 20 m/s.
     """
+    kind = "layer" if norm is True else (norm or None)
+    if kind not in (None, "layer", "batch"):
+        raise ValueError(f"norm must be True, False, 'layer' or 'batch', got {norm!r}")
     layers: list[nn.Module] = []
     n = len(dims) - 1
     for i in range(n):
         last = i == n - 1
         act = (not last) or final_act
-        layers.append(nn.Linear(dims[i], dims[i + 1], bias=not (act and norm)))
+        layers.append(nn.Linear(dims[i], dims[i + 1], bias=not (act and kind == "batch")))
         if act:
-            if norm:
+            if kind == "layer":
                 layers.append(nn.LayerNorm(dims[i + 1]))
+            elif kind == "batch":
+                layers.append(RowBatchNorm(dims[i + 1]))
             layers.append(nn.ReLU(inplace=True))
     return nn.Sequential(*layers)
 
@@ -161,14 +187,17 @@ class PolylineEncoder(nn.Module):
     Args:
         in_dim: per-point input width; hidden: per-point width; num_layers: per-point layers in total,
         num_pre_layers of them before the first pooling; out_dim: output width.
+        norm: per-point norm, "batch" (MTR: BatchNorm1d over the valid points of the batch; in eval mode
+            its running statistics, so inference does not depend on the batch) or "layer".
     """
 
-    def __init__(self, in_dim: int, hidden: int, num_layers: int, num_pre_layers: int, out_dim: int):
+    def __init__(self, in_dim: int, hidden: int, num_layers: int, num_pre_layers: int, out_dim: int,
+                 norm: str = "layer"):
         super().__init__()
         if not 1 <= num_pre_layers < num_layers:
             raise ValueError("need 1 <= num_pre_layers < num_layers")
-        self.pre = mlp([in_dim] + [hidden] * num_pre_layers, final_act=True)
-        self.post = mlp([2 * hidden] + [hidden] * (num_layers - num_pre_layers), final_act=True)
+        self.pre = mlp([in_dim] + [hidden] * num_pre_layers, norm=norm, final_act=True)
+        self.post = mlp([2 * hidden] + [hidden] * (num_layers - num_pre_layers), norm=norm, final_act=True)
         self.out = mlp([hidden, hidden, out_dim], norm=False)
 
     def forward(self, x: Tensor, mask: Tensor) -> Tensor:

@@ -47,6 +47,8 @@ class MTR(nn.Module):
         traj_scale: metres (and m/s) per unit of the regression heads' output; 1 = the paper's MTR, ~10
             lets a short CPU run reach the scale of the futures (the tiny config).
         query_init: 'zeros' (MTR) or 'random' (learned initial query content; see `MTRDecoder`).
+        polyline_norm: per-point norm of the PointNets, "batch" (MTR) or "layer".
+        mlp_norm: norm of the decoder's MLPs, "batch" (MTR) or "layer" (see `MTRDecoder`).
     """
 
     def __init__(self, agent_feat_dim: int, map_feat_dim: int, past_len: int, future_len: int,
@@ -58,7 +60,8 @@ class MTR(nn.Module):
                  num_base_polylines: int = 256, num_waypoint_polylines: int = 128,
                  map_center_offset: Sequence[float] = (30.0, 0.0), dropout: float = 0.1,
                  nms: bool = False, nms_threshold: float = 2.5, renormalize: bool = True,
-                 traj_scale: float = 1.0, query_init: str = "zeros"):
+                 traj_scale: float = 1.0, query_init: str = "zeros", polyline_norm: str = "batch",
+                 mlp_norm: str = "batch"):
         super().__init__()
         self.agent_feat_dim, self.past_len, self.future_len = agent_feat_dim, past_len, future_len
         self.nms, self.nms_threshold, self.renormalize = nms, nms_threshold, renormalize
@@ -67,11 +70,11 @@ class MTR(nn.Module):
         self.register_buffer("intention_points", intention_table(points))
         self.encoder = MTREncoder(agent_feat_dim, map_feat_dim, d_encoder, encoder_layers, encoder_heads,
                                   encoder_knn, agent_hidden, agent_layers, agent_pre_layers,
-                                  map_hidden, map_layers, map_pre_layers, dropout)
+                                  map_hidden, map_layers, map_pre_layers, dropout, polyline_norm)
         self.decoder = MTRDecoder(d_encoder, future_len, d_decoder, d_map_decoder, decoder_layers,
                                   decoder_heads, dropout, num_base_polylines, num_waypoint_polylines,
                                   tuple(float(v) for v in map_center_offset), traj_scale,
-                                  int(self.intention_points.shape[1]), query_init)
+                                  int(self.intention_points.shape[1]), query_init, mlp_norm)
 
     @property
     def num_queries(self) -> int:

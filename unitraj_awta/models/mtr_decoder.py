@@ -61,28 +61,34 @@ class QueryDecoderLayer(nn.Module):
 
 
 class DenseFutureHead(nn.Module):
-    """Single-mode future of every agent, fed back into the agent features (MTR)."""
+    """Single-mode future of every agent, fed back into the agent features (MTR).
 
-    def __init__(self, dim: int, future_len: int, traj_scale: float = 1.0):
+    Computed on the valid agents only (as MTR): a batch norm in the head must not see padding."""
+
+    def __init__(self, dim: int, future_len: int, traj_scale: float = 1.0, norm: str = "batch"):
         super().__init__()
         self.future_len = future_len
         self.register_buffer("channel_scale", channel_scale(traj_scale), persistent=False)
         self.pos_mlp = mlp([2, dim, dim, dim], norm=False)
-        self.head = mlp([2 * dim, dim, dim, future_len * 7])
+        self.head = mlp([2 * dim, dim, dim, future_len * 7], norm=norm)
         self.future_mlp = mlp([4 * future_len, dim, dim, dim], norm=False)
         self.fusion = mlp([2 * dim, dim, dim, dim], norm=False)
 
     def forward(self, feat: Tensor, pos: Tensor, valid: Tensor) -> tuple[Tensor, Tensor]:
         """feat [B, N, d], pos [B, N, 2], valid [B, N] -> (feat [B, N, d], dense [B, N, T, 7]), 0 if invalid."""
-        B, N, _ = feat.shape
-        out = self.head(torch.cat([self.pos_mlp(pos), feat], dim=-1))
-        out = out.view(B, N, self.future_len, 7) * self.channel_scale.to(out.dtype)
-        xy = out[..., 0:2] + pos[:, :, None, :]  # offsets from the current position, in >= pos precision
+        B, N, d = feat.shape
+        rows = valid.reshape(-1).nonzero().squeeze(1)  # [n] valid agents
+        f, p = feat.reshape(B * N, d).index_select(0, rows), pos.reshape(B * N, 2).index_select(0, rows)
+        out = self.head(torch.cat([self.pos_mlp(p), f], dim=-1))
+        out = out.view(-1, self.future_len, 7) * self.channel_scale.to(out.dtype)
+        xy = out[..., 0:2] + p[:, None, :]  # offsets from the current position, in >= pos precision
         rest = out[..., 2:].to(xy.dtype)
-        dense = torch.cat([xy, rest], dim=-1) * valid[:, :, None, None].to(xy.dtype)
-        future = torch.cat([xy, rest[..., 3:5]], dim=-1).flatten(2)  # x, y, vx, vy
-        feat = self.fusion(torch.cat([feat, self.future_mlp(future)], dim=-1))
-        return feat * valid.unsqueeze(-1).to(feat.dtype), dense
+        traj = torch.cat([xy, rest], dim=-1)
+        future = torch.cat([xy, rest[..., 3:5]], dim=-1).flatten(1)  # x, y, vx, vy
+        f = self.fusion(torch.cat([f, self.future_mlp(future.to(f.dtype))], dim=-1))
+        dense = traj.new_zeros(B * N, self.future_len, 7).index_copy(0, rows, traj).view(B, N, self.future_len, 7)
+        feat = feat.new_zeros(B * N, f.shape[-1]).index_copy(0, rows, f.to(feat.dtype)).view(B, N, -1)
+        return feat, dense
 
 
 def channel_scale(traj_scale: float) -> Tensor:
@@ -138,12 +144,16 @@ class MTRDecoder(nn.Module):
         traj_scale: metres per unit of the regression heads' raw output (see `channel_scale`).
         num_queries, query_init: 'zeros' = MTR's zero initial query content; 'random' = a learned
             [num_queries, dim] content, initialised N(0, 1).
+        mlp_norm: norm of the query, fusion, head and dense-future MLPs: "batch" (MTR's BatchNorm over the
+            B * K query rows) or "layer". Batch norm also amplifies what varies little across the batch
+            but differs between the queries of a sample; LayerNorm does not.
     """
 
     def __init__(self, in_dim: int, future_len: int, dim: int = 512, map_dim: int = 256, num_layers: int = 6,
                  num_heads: int = 8, dropout: float = 0.1, num_base_polylines: int = 256,
                  num_waypoint_polylines: int = 128, map_center_offset: tuple[float, float] = (30.0, 0.0),
-                 traj_scale: float = 1.0, num_queries: int = 6, query_init: str = "zeros"):
+                 traj_scale: float = 1.0, num_queries: int = 6, query_init: str = "zeros",
+                 mlp_norm: str = "batch"):
         super().__init__()
         self.dim, self.map_dim, self.future_len = dim, map_dim, future_len
         if query_init not in ("zeros", "random"):
@@ -159,9 +169,9 @@ class MTRDecoder(nn.Module):
         self.in_proj_center = mlp([in_dim, dim, dim], norm=False)
         self.in_proj_agent = mlp([in_dim, dim, dim], norm=False)
         self.in_proj_map = mlp([in_dim, map_dim, map_dim], norm=False)
-        self.dense = DenseFutureHead(dim, future_len, traj_scale)
+        self.dense = DenseFutureHead(dim, future_len, traj_scale, mlp_norm)
         self.register_buffer("channel_scale", channel_scale(traj_scale), persistent=False)
-        self.query_mlp = mlp([dim, dim, dim])
+        self.query_mlp = mlp([dim, dim, dim], norm=mlp_norm)
         self.agent_layers = nn.ModuleList(QueryDecoderLayer(dim, num_heads, 4 * dim, dropout, i == 0)
                                           for i in range(num_layers))
         self.map_layers = nn.ModuleList(QueryDecoderLayer(map_dim, num_heads, 4 * map_dim, dropout, i == 0)
@@ -172,9 +182,9 @@ class MTRDecoder(nn.Module):
         else:
             self.map_query_content = nn.ModuleList(nn.Identity() for _ in range(num_layers))
             self.map_query_pos = nn.Identity()
-        self.fusion = nn.ModuleList(mlp([2 * dim + map_dim, dim, dim]) for _ in range(num_layers))
-        self.reg_heads = nn.ModuleList(mlp([dim, dim, dim, future_len * 7]) for _ in range(num_layers))
-        self.cls_heads = nn.ModuleList(mlp([dim, dim, dim, 1]) for _ in range(num_layers))
+        self.fusion = nn.ModuleList(mlp([2 * dim + map_dim, dim, dim], norm=mlp_norm) for _ in range(num_layers))
+        self.reg_heads = nn.ModuleList(mlp([dim, dim, dim, future_len * 7], norm=mlp_norm) for _ in range(num_layers))
+        self.cls_heads = nn.ModuleList(mlp([dim, dim, dim, 1], norm=mlp_norm) for _ in range(num_layers))
 
     def base_polylines(self, map_pos: Tensor, map_valid: Tensor) -> Tensor:
         """[B, 1, M] bool: the num_base polylines nearest the map centre offset, seen by every query."""

@@ -60,16 +60,18 @@ class MTREncoder(nn.Module):
         knn: neighbours of every token in the local attention (itself included).
         agent_hidden / agent_layers / agent_pre_layers, map_hidden / map_layers / map_pre_layers: the
             PointNet encoders (MTR: 256 / 3 / 1 and 64 / 5 / 3).
+        polyline_norm: the PointNets' per-point norm, "batch" (MTR) or "layer" (see `PolylineEncoder`).
     """
 
     def __init__(self, agent_feat_dim: int, map_feat_dim: int, dim: int = 256, num_layers: int = 6,
                  num_heads: int = 8, knn: int = 16, agent_hidden: int = 256, agent_layers: int = 3,
                  agent_pre_layers: int = 1, map_hidden: int = 64, map_layers: int = 5, map_pre_layers: int = 3,
-                 dropout: float = 0.1):
+                 dropout: float = 0.1, polyline_norm: str = "batch"):
         super().__init__()
         self.dim, self.knn = dim, knn
-        self.agent_encoder = PolylineEncoder(agent_feat_dim + 1, agent_hidden, agent_layers, agent_pre_layers, dim)
-        self.map_encoder = PolylineEncoder(map_feat_dim, map_hidden, map_layers, map_pre_layers, dim)
+        self.agent_encoder = PolylineEncoder(agent_feat_dim + 1, agent_hidden, agent_layers, agent_pre_layers, dim,
+                                             polyline_norm)
+        self.map_encoder = PolylineEncoder(map_feat_dim, map_hidden, map_layers, map_pre_layers, dim, polyline_norm)
         self.layers = nn.ModuleList(LocalEncoderLayer(dim, num_heads, 4 * dim, dropout) for _ in range(num_layers))
 
     def forward(self, batch: Batch) -> dict[str, Tensor]:
