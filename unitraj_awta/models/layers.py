@@ -17,20 +17,27 @@ from torch import nn
 Tensor = torch.Tensor
 
 
-class RowBatchNorm(nn.BatchNorm1d):
+class RowBatchNorm(nn.Module):
     """BatchNorm1d over every row of a [..., C] input (MTR applies its MLPs to [B * K, C] rows).
 
     Statistics are over all rows in training, so callers pass only valid rows (no padding). With fewer
     than 2 rows there are no batch statistics: those rows use the running ones and leave them as they are
-    (BatchNorm1d would raise for 1 row and write NaN into the running statistics for 0)."""
+    (BatchNorm1d would raise for 1 row and write NaN into the running statistics for 0). The BatchNorm1d
+    is a child module, so Lightning's `sync_batchnorm` (DDP) can swap it for a SyncBatchNorm.
+    """
+
+    def __init__(self, num_features: int):
+        super().__init__()
+        self.bn = nn.BatchNorm1d(num_features)
 
     def forward(self, x: Tensor) -> Tensor:
         rows = x.reshape(-1, x.shape[-1])
+        bn = self.bn
         if self.training and rows.shape[0] < 2:
-            out = F.batch_norm(rows, self.running_mean, self.running_var, self.weight, self.bias,
-                               training=False, eps=self.eps)
+            out = F.batch_norm(rows, bn.running_mean, bn.running_var, bn.weight, bn.bias, training=False,
+                               eps=bn.eps)
         else:
-            out = super().forward(rows)
+            out = bn(rows)
         return out.view(x.shape)
 
 
