@@ -46,6 +46,8 @@ study: install
 	$(STUDY) grid --models wayformer_tiny --seeds 0 --linear
 	$(STUDY) grid --models wayformer_tiny --seeds 0 1 --T0s 2 --rhos 0.6
 	$(STUDY) run --models mtr_tiny_nms --losses wta --seeds 0 --set loss.assign=anchor --tag _anchor
+	$(STUDY) run --models mtr_tiny --losses wta --seeds 0 --set model.mlp_norm=layer model.polyline_norm=layer --tag _ln
+	$(STUDY) run --models mtr_tiny --set model.query_init=random --tag _randq
 	$(STUDY) run --models wayformer_tiny --losses wta --seeds 0 --epochs 30 --tag _e30
 	$(STUDY) run --models wayformer_tiny --losses awta --seeds 0 --epochs 30 --T0 10 --rho 0.834 --tag _e30_T10_rho0.834
 	$(STUDY) report

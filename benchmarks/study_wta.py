@@ -202,6 +202,13 @@ def evaluate_run(path: Path) -> dict:
     return out
 
 
+def epoch_seconds(hist: list[dict]) -> float:
+    """Median over a run's epochs of the training wall time per epoch (NaN if not logged): the median,
+    because an epoch that shared the machine with another job (the report, a test) reads long."""
+    vals = [h["train_epoch_s"] for h in hist if not math.isnan(h.get("train_epoch_s", math.nan))]
+    return float(np.median(vals)) if vals else math.nan
+
+
 def summarise(ev: dict) -> dict[str, float]:
     hist = np.bincount(ev["winner"], minlength=6) / len(ev["winner"])
     nz = hist[hist > 0]
@@ -279,8 +286,7 @@ def cmd_report(args: argparse.Namespace) -> int:
         evals[(model, loss, seed)] = ev
         row = summarise(ev)
         hist = read_history(p / "history.csv")
-        row["train_epoch_s"] = float(np.nanmean([h.get("train_epoch_s", math.nan) for h in hist])) \
-            if any("train_epoch_s" in h for h in hist) else math.nan
+        row["train_epoch_s"] = epoch_seconds(hist)
         table.setdefault((model, loss), []).append(row)
         settings[(model, loss)] = run_settings(p)
     cols = ["minADE6", "minFDE6", "MR", "brier_minFDE6", "eff_hyp", "covered",

@@ -100,3 +100,11 @@ def test_pool_makes_model_overrides_once_per_model_and_hands_them_to_every_run(m
     # only aWTA gets the temperature schedule
     assert "loss.T0=10.0" in by_dir["mtr_tiny__awta__s0"]
     assert not any(a.startswith("loss.T0") for a in by_dir["mtr_tiny__wta__s0"])
+
+
+def test_epoch_seconds_is_the_median_of_the_logged_epochs():
+    nan = float("nan")
+    hist = [{"train_epoch_s": 30.0}, {"train_epoch_s": 31.0}, {"train_epoch_s": 120.0}, {"train_epoch_s": nan},
+            {"epoch": 4.0}]
+    assert study_wta.epoch_seconds(hist) == 31.0  # one epoch slowed by another job does not move it
+    assert math.isnan(study_wta.epoch_seconds([{"epoch": 0.0}]))

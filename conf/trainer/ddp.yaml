@@ -8,4 +8,4 @@ defaults:
 strategy: ddp
 devices: 8
 num_nodes: 1
-sync_batchnorm: false
+sync_batchnorm: false     # MTR's BatchNorms use per-GPU statistics (as MTR); true syncs them (GPU only)
