@@ -343,18 +343,18 @@ def _sensitivity(plt, table, settings, evals, out: Path) -> str:
     a heatmap of minFDE6, and the phase-transition plot (val minFDE6 against the temperature)."""
     keys = sorted((k for k, st in settings.items() if st["method"] == "awta" and st["regression"] == "nll"),
                   key=lambda k: (k[0], settings[k]["schedule"], settings[k]["T0"], settings[k]["rho"]))
-    lines = ["| model | schedule | T0 (m of ADE) | rho | epochs | T at the last epoch (m) | seeds | minFDE6 | MR | eff_hyp |",
-             "|---|---|---|---|---|---|---|---|---|---|"]
+    lines = ["| model | run | schedule | T0 (m of ADE) | rho | epochs | T at the last epoch (m) | seeds | minFDE6 | MR | "
+             "eff_hyp |", "|---|---|---|---|---|---|---|---|---|---|---|"]
     for k in keys:
         st, rows = settings[k], table[k]
         e = st["epochs"] - 1
         T_end = st["T0"] * st["rho"] ** e if st["schedule"] == "exp" else max(st["T0"] * (1 - e / st["epochs"]), 0.0)
-        lines.append(f"| {k[0]} | {st['schedule']} | {st['T0']:g} | {st['rho'] if st['schedule'] == 'exp' else '-'} | "
+        lines.append(f"| {k[0]} | {k[1]} | {st['schedule']} | {st['T0']:g} | {st['rho'] if st['schedule'] == 'exp' else '-'} | "
                      f"{st['epochs']} | {T_end:.3g} | {len(rows)} | {_fmt([r['minFDE6'] for r in rows])} | "
                      f"{_fmt([r['MR'] for r in rows], 3)} | {_fmt([r['eff_hyp'] for r in rows])} |")
     for model in sorted({m for m, _ in keys}):
         if (model, "wta") in table:
-            lines.append(f"| {model} | WTA (reference) | - | - | {settings[(model, 'wta')]['epochs']} | 0 | "
+            lines.append(f"| {model} | wta | WTA (reference) | - | - | {settings[(model, 'wta')]['epochs']} | 0 | "
                          f"{len(table[(model, 'wta')])} | "
                          f"{_fmt([r['minFDE6'] for r in table[(model, 'wta')]])} | "
                          f"{_fmt([r['MR'] for r in table[(model, 'wta')]], 3)} | "
@@ -415,6 +415,11 @@ def _sensitivity(plt, table, settings, evals, out: Path) -> str:
         fig.tight_layout()
         fig.savefig(out / "awta_phase.png", dpi=110)
         plt.close(fig)
+    else:  # no grid among the finished runs: a figure left from an earlier report would not match the table
+        for name in ("sensitivity.png", "awta_phase.png"):
+            (out / name).unlink(missing_ok=True)
+        print("no T0 x rho grid among the finished runs (`python -m benchmarks.study_wta grid`): "
+              "sensitivity.png and awta_phase.png not written")
     return text
 
 

@@ -1,7 +1,7 @@
 seed: 0
 ckpt_path: null
 run_dir: /work/main/benchmarks/results/study/wayformer_tiny__awta__s0
-run_name: callbacks.plots=null,data.synthetic.seed=0,data.synthetic.train_scenes=500,data.synthetic.val_scenes=120,data=synthetic,logger=csv,loss.T0=10.0,loss.rho=0.65,loss=awta,model=wayformer_tiny,seed=0,trainer.enable_model_summary=False,trainer.enable_progress_bar=False,trainer.max_epochs=10
+run_name: callbacks.plots=null,data.synthetic.seed=0,data.synthetic.train_scenes=500,data.synthetic.val_scenes=120,data=synthetic,logger=csv,loss.T0=10.0,loss.linear_end=10,loss.rho=0.65,loss.schedule=exp,loss=awta,model=wayformer_tiny,seed=0,trainer.enable_model_summary=False,trainer.enable_progress_bar=False,trainer.max_epochs=10
 module:
   num_modes: 6
   miss_threshold: 2.0
@@ -113,7 +113,7 @@ loss:
   schedule: exp
   schedule_unit: epoch
   T_min: 1.0e-08
-  linear_end: 100
+  linear_end: 10
   assign: ade
   use_last: true
   regression: nll

@@ -103,6 +103,8 @@ model:
   renormalize: true
   traj_scale: 10.0
   query_init: zeros
+  polyline_norm: batch
+  mlp_norm: batch
 optim:
   optimizer:
     _target_: torch.optim.AdamW

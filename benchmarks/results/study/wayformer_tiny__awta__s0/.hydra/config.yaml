@@ -113,7 +113,7 @@ loss:
   schedule: exp
   schedule_unit: epoch
   T_min: 1.0e-08
-  linear_end: 100
+  linear_end: 10
   assign: ade
   use_last: true
   regression: nll

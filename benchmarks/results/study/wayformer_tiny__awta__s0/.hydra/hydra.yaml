@@ -129,10 +129,12 @@ hydra:
     - callbacks.plots=null
     - loss.T0=10.0
     - loss.rho=0.65
+    - loss.schedule=exp
+    - loss.linear_end=10
   job:
     name: train
     chdir: false
-    override_dirname: callbacks.plots=null,data.synthetic.seed=0,data.synthetic.train_scenes=500,data.synthetic.val_scenes=120,data=synthetic,logger=csv,loss.T0=10.0,loss.rho=0.65,loss=awta,model=wayformer_tiny,seed=0,trainer.enable_model_summary=False,trainer.enable_progress_bar=False,trainer.max_epochs=10
+    override_dirname: callbacks.plots=null,data.synthetic.seed=0,data.synthetic.train_scenes=500,data.synthetic.val_scenes=120,data=synthetic,logger=csv,loss.T0=10.0,loss.linear_end=10,loss.rho=0.65,loss.schedule=exp,loss=awta,model=wayformer_tiny,seed=0,trainer.enable_model_summary=False,trainer.enable_progress_bar=False,trainer.max_epochs=10
     id: '0'
     num: 0
     config_name: train

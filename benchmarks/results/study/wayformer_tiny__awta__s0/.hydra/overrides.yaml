@@ -13,3 +13,5 @@
 - callbacks.plots=null
 - loss.T0=10.0
 - loss.rho=0.65
+- loss.schedule=exp
+- loss.linear_end=10

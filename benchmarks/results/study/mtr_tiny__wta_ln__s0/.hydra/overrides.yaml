@@ -1,0 +1,16 @@
+- model=mtr_tiny
+- loss=wta
+- seed=0
+- paths.data_dir=/work/main/data/study
+- data=synthetic
+- data.synthetic.seed=0
+- data.synthetic.train_scenes=500
+- data.synthetic.val_scenes=120
+- trainer.max_epochs=10
+- trainer.enable_progress_bar=False
+- trainer.enable_model_summary=False
+- logger=csv
+- callbacks.plots=null
+- model.intention_points=/work/main/data/study/intention_points_64_synthetic_s0_n500_120_a32_m384_p30.npz
+- model.mlp_norm=layer
+- model.polyline_norm=layer
