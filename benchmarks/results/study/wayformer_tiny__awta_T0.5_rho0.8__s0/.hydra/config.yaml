@@ -1,0 +1,151 @@
+seed: 0
+ckpt_path: null
+run_dir: ${hydra:runtime.output_dir}
+run_name: ${run_name_of:${hydra:job.override_dirname},${hydra:job.name}}
+module:
+  num_modes: 6
+  miss_threshold: 2.0
+  breakdowns: false
+callbacks:
+  best_checkpoint:
+    _target_: lightning.pytorch.callbacks.ModelCheckpoint
+    dirpath: ${run_dir}/checkpoints
+    monitor: val/minFDE6
+    mode: min
+    save_top_k: 1
+    save_last: false
+    filename: best-epoch{epoch:03d}-minFDE6_{val/minFDE6:.4f}
+    auto_insert_metric_name: false
+  last_checkpoint:
+    _target_: lightning.pytorch.callbacks.ModelCheckpoint
+    dirpath: ${run_dir}/checkpoints
+    filename: last
+    monitor: null
+    save_top_k: 1
+    enable_version_counter: false
+  metrics_file:
+    _target_: unitraj_awta.module.MetricsFileWriter
+    run_dir: ${run_dir}
+  plots: null
+paths:
+  data_dir: /work/main/data/study
+  output_dir: outputs
+data:
+  _target_: unitraj_awta.data.datamodule.ForecastDataModule
+  name: synthetic
+  split_name: synthetic_s${data.synthetic.seed}_n${data.synthetic.train_scenes}_${data.synthetic.val_scenes}_a${data.sample.max_agents}_m${data.sample.max_polylines}_p${data.sample.max_points}
+  train_dir: ${paths.data_dir}/${data.split_name}/train
+  val_dir: ${paths.data_dir}/${data.split_name}/val
+  test_dir: null
+  synthetic:
+    train_scenes: 500
+    val_scenes: 120
+    seed: 0
+  sample:
+    past_len: 21
+    future_len: 60
+    current_frame: null
+    max_agents: 32
+    max_polylines: 384
+    max_points: 30
+    point_spacing: 0.5
+    map_range: 100.0
+    center_offset:
+    - 30.0
+    - 0.0
+    object_types:
+    - VEHICLE
+    min_valid_ratio: 0.5
+    min_vehicle_motion: 2.0
+  features:
+    mask_z: true
+    mask_size: true
+  batch_size: 32
+  val_batch_size: 64
+  num_workers: 0
+  pin_memory: false
+  persistent_workers: false
+  shuffle: true
+  past_len: ${data.sample.past_len}
+  future_len: ${data.sample.future_len}
+  agent_feat_dim: 39
+  map_feat_dim: 29
+model:
+  _target_: unitraj_awta.models.wayformer.Wayformer
+  agent_feat_dim: ${data.agent_feat_dim}
+  map_feat_dim: ${data.map_feat_dim}
+  past_len: ${data.past_len}
+  future_len: ${data.future_len}
+  d_model: 64
+  num_heads: 4
+  ff_dim: 128
+  num_latents: 32
+  num_encoder_layers: 2
+  num_decoder_layers: 2
+  num_queries: 16
+  num_modes: 6
+  map_hidden: 32
+  map_layers: 2
+  head_hidden: 128
+  dropout: 0.0
+  activation: relu
+  query_init_scale: 0.1
+optim:
+  optimizer:
+    _target_: torch.optim.AdamW
+    lr: 0.0002
+    eps: 0.0001
+    weight_decay: 0.01
+  scheduler:
+    _target_: torch.optim.lr_scheduler.OneCycleLR
+    max_lr: 0.005
+    total_steps: ${trainer.max_epochs}
+    pct_start: 0.02
+    div_factor: 100
+    final_div_factor: 10
+  interval: epoch
+  gradient_clip_val: 5.0
+loss:
+  _target_: unitraj_awta.losses.objective.MultiHypothesisLoss
+  method: awta
+  T0: 0.5
+  rho: 0.8
+  schedule: exp
+  schedule_unit: epoch
+  T_min: 1.0e-08
+  linear_end: 100
+  assign: ade
+  use_last: true
+  regression: nll
+  reg_weight: 1.0
+  vel_weight: 0.5
+  cls_weight: 1.0
+  cls_reduction: mean
+  dense_weight: 1.0
+trainer:
+  _target_: lightning.pytorch.Trainer
+  accelerator: cpu
+  devices: 1
+  num_nodes: 1
+  strategy: auto
+  precision: 32-true
+  max_epochs: 10
+  max_steps: -1
+  deterministic: true
+  benchmark: false
+  gradient_clip_val: ${optim.gradient_clip_val}
+  gradient_clip_algorithm: norm
+  check_val_every_n_epoch: 1
+  log_every_n_steps: 10
+  num_sanity_val_steps: 2
+  limit_train_batches: null
+  limit_val_batches: null
+  accumulate_grad_batches: 1
+  enable_progress_bar: false
+  enable_model_summary: false
+  use_distributed_sampler: true
+logger:
+  _target_: lightning.pytorch.loggers.CSVLogger
+  save_dir: ${run_dir}
+  name: csv
+  version: ''

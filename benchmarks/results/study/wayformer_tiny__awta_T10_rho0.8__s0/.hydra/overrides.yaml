@@ -1,0 +1,16 @@
+- model=wayformer_tiny
+- loss=awta
+- seed=0
+- paths.data_dir=/work/main/data/study
+- data=synthetic
+- data.synthetic.seed=0
+- data.synthetic.train_scenes=500
+- data.synthetic.val_scenes=120
+- trainer.max_epochs=10
+- trainer.enable_progress_bar=False
+- trainer.enable_model_summary=False
+- logger=csv
+- callbacks.plots=null
+- loss.T0=10.0
+- loss.rho=0.8
+- loss.schedule=exp
