@@ -317,7 +317,8 @@ def cmd_report(args: argparse.Namespace) -> int:
     print(sens + "\n\n" + few)
     if args.benchmarks:
         fill_blocks(Path(args.benchmarks), {"table": text, "sensitivity": sens, "fewer_hypotheses": few})
-    print(f"wrote {out}/table.md, table.json, sensitivity.md, sensitivity.png, awta_phase.png, "
+    grid_figures = "sensitivity.png, awta_phase.png, " if (out / "awta_phase.png").is_file() else ""
+    print(f"wrote {out}/table.md, table.json, sensitivity.md, {grid_figures}"
           "fewer_hypotheses.md, learning_curves.png, wta_vs_awta_*.png")
     return 0
 
