@@ -67,6 +67,23 @@ def check_launch(cfg: DictConfig) -> None:
             "trainer.strategy=ddp_spawn, or launch each run on its own.")
 
 
+def fill_intention_points(cfg: DictConfig, datamodule) -> None:
+    """``model.intention_points: null`` (MTR with NMS): the training cache's k-means points (64 per object
+    type; computed once and stored beside the cache by `ensure_intention_points`), handed to the model
+    inline so its checkpoints carry them. An explicit file or inline points are left as they are."""
+    if cfg.model.get("intention_points", "absent") is not None:
+        return
+    from data_prep.intention_points import ensure_intention_points
+
+    num_queries = int(cfg.model.get("num_queries", 64))
+    local_zero = int(os.environ.get("LOCAL_RANK", os.environ.get("SLURM_LOCALID", "0"))) == 0
+    if local_zero:
+        datamodule.prepare_data()  # creates a missing synthetic split (a no-op when it is there)
+    _, points = ensure_intention_points(cfg.data.train_dir, k=64 if num_queries == 6 else num_queries,
+                                        wait_s=None if local_zero else 3600.0)
+    cfg.model.intention_points = {name: pts.tolist() for name, pts in points.items()}
+
+
 def train(cfg: DictConfig) -> dict:
     """Fit with `cfg` (a composed train.yaml); returns the final validation metrics (metrics.json)."""
     os.environ.setdefault("WANDB_MODE", "offline")
@@ -76,6 +93,7 @@ def train(cfg: DictConfig) -> dict:
     L.seed_everything(int(cfg.seed), workers=True, verbose=False)
 
     datamodule = instantiate(cfg.data)
+    fill_intention_points(cfg, datamodule)
     module = ForecastModule.from_config(cfg)
     logger = build_logger(cfg)
     trainer = instantiate(cfg.trainer, logger=logger, callbacks=build_callbacks(cfg), default_root_dir=str(run_dir))

@@ -64,7 +64,7 @@ def test_spec_values(name):
         assert (cfg.loss.T0, cfg.loss.rho) == AWTA[name] and cfg.loss.schedule_unit == "epoch"
     if name.endswith("_nms"):
         assert cfg.loss.assign == "anchor" and cfg.model.num_queries == 64 and cfg.model.nms
-        assert cfg.model.intention_points.endswith(f"/{dataset}/intention_points_64.npz")
+        assert cfg.model.intention_points is None  # train.py computes them from the training cache
 
 
 def tiny_overrides(name, tmp):

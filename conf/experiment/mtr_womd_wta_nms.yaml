@@ -6,10 +6,9 @@ defaults:
   - override /model: mtr_nms
   - override /loss: wta
 
-# 64 intention points per object type from the training split:
-#   python -m data_prep intention-points --cache data/womd/train --k 64 --output data/womd/intention_points_64.npz
+# 64 intention points per object type: computed from the training cache by train.py on the first run
+# (stored beside it); model.intention_points=FILE (python -m data_prep intention-points) overrides them
 model:
-  intention_points: ${paths.data_dir}/womd/intention_points_64.npz
   renormalize: true     # NMS scores over the kept 6 sum to 1; false = the paper's raw scores (its Brier)
 
 loss:

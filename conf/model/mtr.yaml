@@ -11,7 +11,7 @@ num_queries: 6
 d_encoder: 256
 encoder_layers: 6
 encoder_heads: 8
-encoder_knn: 16
+encoder_knn: 7             # neighbours of each token in the local attention, self included (MF_aWTA: 7; MTR: 16)
 agent_hidden: 256
 agent_layers: 3
 agent_pre_layers: 1

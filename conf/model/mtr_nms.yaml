@@ -4,13 +4,15 @@ agent_feat_dim: ${data.agent_feat_dim}
 map_feat_dim: ${data.map_feat_dim}
 past_len: ${data.past_len}
 future_len: ${data.future_len}
-# required: `python -m data_prep intention-points --cache DIR --k 64 --output FILE`
+# null: train.py computes 64 k-means points per object type from the training cache once (stored beside
+# it as <train_dir>.intention_points_k64_seed0.npz, reused later); or a file from
+# `python -m data_prep intention-points --cache DIR --k 64 --output FILE`, which then wins
 intention_points: null
 num_queries: 64
 d_encoder: 256
 encoder_layers: 6
 encoder_heads: 8
-encoder_knn: 16
+encoder_knn: 7             # neighbours of each token in the local attention, self included (MF_aWTA: 7; MTR: 16)
 agent_hidden: 256
 agent_layers: 3
 agent_pre_layers: 1

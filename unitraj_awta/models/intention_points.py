@@ -1,14 +1,18 @@
 """MTR's intention points: k-means centres of future endpoints, one set per object type.
 
 File format: an `.npz` (no pickle) holding one float32 [k, 2] array per object type name
-(VEHICLE, PEDESTRIAN, CYCLIST), endpoints in the predicted agent's frame (metres).
+(VEHICLE, PEDESTRIAN, CYCLIST), endpoints in the predicted agent's frame (metres), and optionally a
+"__meta__" JSON string (what the points were computed from).
+This module knows no dataset: `data_prep.intention_points` reads a cache and calls it.
 """
 
 from __future__ import annotations
 
+import json
 import os
 import warnings
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
+from pathlib import Path
 
 import numpy as np
 import torch
@@ -22,8 +26,10 @@ OBJECT_TYPE_NAMES = ("VEHICLE", "PEDESTRIAN", "CYCLIST")
 FROZEN_SIX_VEHICLE = np.array([[139.33, 0.24], [33.74, -17.87], [39.37, 28.96], [10.73, 10.22],
                                [81.27, 1.06], [194.08, 1.16]], dtype=np.float32)
 
-HOW_TO_MAKE = ("create it with `python -m data_prep intention-points --cache DIR --k 64 --output FILE` "
+HOW_TO_MAKE = ("train.py computes them from the training cache when model.intention_points is null; or "
+               "create a file with `python -m data_prep intention-points --cache DIR --k 64 --output FILE` "
                "(k-means on the training cache's future endpoints) and set model.intention_points=FILE")
+META_KEY = "__meta__"
 
 
 def _cluster_means(points: np.ndarray, labels: np.ndarray, k: int) -> np.ndarray:
@@ -73,26 +79,50 @@ def derive_six(points64: np.ndarray) -> np.ndarray:
     return _cluster_means(pts, km.labels_, 6)
 
 
-def save_intention_points(path: str | os.PathLike, points: dict[str, np.ndarray]) -> None:
-    """Write {type name: [k, 2]} as an npz at exactly `path` (np.savez would append ".npz" to a name)."""
-    with open(path, "wb") as f:
-        np.savez(f, **{name: np.asarray(p, dtype=np.float32) for name, p in points.items()})
+def save_intention_points(path: str | os.PathLike, points: dict[str, np.ndarray], meta: dict | None = None) -> None:
+    """Write {type name: [k, 2]} (and `meta`, JSON-able) as an npz at exactly `path`, atomically: a
+    temporary file in the same folder, renamed when complete (np.savez would append ".npz" to a name)."""
+    path = Path(path)
+    arrays = {name: np.asarray(p, dtype=np.float32) for name, p in points.items()}
+    if meta is not None:
+        arrays[META_KEY] = np.array(json.dumps(meta, sort_keys=True))  # a unicode array: no pickle
+    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
+    try:
+        with open(tmp, "wb") as f:
+            np.savez(f, **arrays)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)
+
+
+def _check_file(path: str | os.PathLike) -> None:
+    if not os.path.isfile(path):
+        raise FileNotFoundError(f"intention points file {str(path)!r} does not exist: {HOW_TO_MAKE}")
 
 
 def load_intention_points(path: str | os.PathLike) -> dict[str, np.ndarray]:
-    """Read an npz written by `save_intention_points` (never unpickles)."""
-    if not os.path.isfile(path):
-        raise FileNotFoundError(f"intention points file {str(path)!r} does not exist: {HOW_TO_MAKE}")
+    """Read the points of an npz written by `save_intention_points` (never unpickles)."""
+    _check_file(path)
     with np.load(path, allow_pickle=False) as f:
-        return {name: np.asarray(f[name], dtype=np.float32).reshape(-1, 2) for name in f.files}
+        return {name: np.asarray(f[name], dtype=np.float32).reshape(-1, 2) for name in f.files if name != META_KEY}
 
 
-def resolve_intention_points(spec: str | os.PathLike | Sequence | np.ndarray | None,
+def load_intention_meta(path: str | os.PathLike) -> dict:
+    """The metadata saved with the points ({} if none)."""
+    _check_file(path)
+    with np.load(path, allow_pickle=False) as f:
+        return json.loads(str(f[META_KEY])) if META_KEY in f.files else {}
+
+
+def resolve_intention_points(spec: str | os.PathLike | Mapping | Sequence | np.ndarray | None,
                              num_queries: int) -> dict[str, np.ndarray]:
     """The config value `intention_points` -> {type name: [num_queries, 2]}.
 
     Args:
-        spec: a path to an npz; or inline points [[x, y], ...] (used for every type); or None (error).
+        spec: a path to an npz; or inline points [[x, y], ...] (used for every type); or inline points
+            per type {VEHICLE: [[x, y], ...], ...} (what train.py passes); or None (error).
         num_queries: queries of the model. A file with more points per type than that is reduced with
             `derive_six` when num_queries == 6; any other mismatch is an error.
     Returns:
@@ -104,6 +134,10 @@ def resolve_intention_points(spec: str | os.PathLike | Sequence | np.ndarray | N
     if isinstance(spec, (str, os.PathLike)):
         sets = load_intention_points(spec)
         where = f"file {str(spec)!r}"
+    elif isinstance(spec, Mapping):
+        sets = {str(name): np.asarray([[float(v) for v in p] for p in pts], dtype=np.float32).reshape(-1, 2)
+                for name, pts in spec.items()}
+        where = "inline model.intention_points"
     else:
         sets = {"VEHICLE": np.asarray([[float(v) for v in p] for p in spec], dtype=np.float32)}
         where = "inline model.intention_points"

@@ -70,7 +70,10 @@ def mlp(dims: list[int], norm: bool | str = True, final_act: bool = False) -> nn
 
 
 def sine_embedding(pos: Tensor, dim: int, temperature: float = 10000.0) -> Tensor:
-    """Sine/cosine embedding of 2-D positions (metres), as DAB-DETR / MTR.
+    """Sine/cosine embedding of 2-D positions (metres), as DAB-DETR / MTR (`gen_sineembed_for_position`).
+
+    Channel order as theirs: y first, then x; within a coordinate, sin and cos of each frequency
+    interleaved (sin f0, cos f0, sin f1, ...), frequencies temperature^(-j / (dim / 4)), angle 2 pi pos f.
 
     Args:
         pos: [..., 2] x, y.
@@ -82,10 +85,11 @@ def sine_embedding(pos: Tensor, dim: int, temperature: float = 10000.0) -> Tenso
         raise ValueError(f"sine embedding width must be a multiple of 4, got {dim}")
     pos = pos.to(torch.promote_types(pos.dtype, torch.float32))
     quarter = dim // 4
-    freq = temperature ** (-torch.arange(quarter, device=pos.device, dtype=pos.dtype) / quarter)
-    angles = pos.unsqueeze(-1) * (2 * math.pi) * freq  # [..., 2, quarter]
-    emb = torch.cat([angles.sin(), angles.cos()], dim=-1)  # [..., 2, dim / 2]
-    return emb.flatten(-2)
+    # the same operations in the same order as MTR's, so the float32 roundings agree too
+    dim_t = temperature ** (torch.arange(quarter, device=pos.device, dtype=pos.dtype) / quarter)
+    angles = (pos.flip(-1) * (2 * math.pi)).unsqueeze(-1) / dim_t  # [..., 2 (y, x), quarter]
+    emb = torch.stack([angles.sin(), angles.cos()], dim=-1)  # [..., 2, quarter, 2]
+    return emb.flatten(-3)
 
 
 class AttentionMask(NamedTuple):
@@ -169,13 +173,17 @@ class MultiHeadAttention(nn.Module):
 
 
 class FeedForward(nn.Sequential):
-    """Linear -> activation ("relu" | "gelu") -> Linear (dropout, if any, belongs to the residual branch)."""
+    """Linear -> activation ("relu" | "gelu") [-> dropout] -> Linear.
 
-    def __init__(self, dim: int, hidden: int, activation: str = "relu"):
+    `dropout` > 0 adds a dropout between the two Linears (MTR's layers have one); dropout on the
+    residual branch belongs to the caller."""
+
+    def __init__(self, dim: int, hidden: int, activation: str = "relu", dropout: float = 0.0):
         if activation not in ("relu", "gelu"):
             raise ValueError(f"activation must be relu or gelu, got {activation!r}")
         act = nn.GELU() if activation == "gelu" else nn.ReLU(inplace=True)
-        super().__init__(nn.Linear(dim, hidden), act, nn.Linear(hidden, dim))
+        inner = [nn.Dropout(dropout)] if dropout > 0 else []
+        super().__init__(nn.Linear(dim, hidden), act, *inner, nn.Linear(hidden, dim))
 
 
 def segment_max(x: Tensor, segment: Tensor, num_segments: int) -> Tensor:

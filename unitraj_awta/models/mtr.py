@@ -14,7 +14,7 @@ intention points of each sample's queries (per its object type).
 from __future__ import annotations
 
 import os
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 
 import torch
 from torch import nn
@@ -34,8 +34,9 @@ class MTR(nn.Module):
 
     Args:
         agent_feat_dim, map_feat_dim, past_len, future_len: from the data config.
-        intention_points: npz path, inline [[x, y], ...] points, or None (an error that says how to
-            make the file). See `intention_points.resolve_intention_points`.
+        intention_points: npz path, inline [[x, y], ...] points, inline {type: points}, or None (an
+            error that says how to
+            make them). See `intention_points.resolve_intention_points`.
         num_queries: queries = intention points per object type (6 for mtr, 64 for mtr_nms).
         d_encoder, encoder_layers, encoder_heads, encoder_knn: context encoder.
         agent_hidden, agent_layers, agent_pre_layers, map_hidden, map_layers, map_pre_layers: PointNets.
@@ -52,7 +53,7 @@ class MTR(nn.Module):
     """
 
     def __init__(self, agent_feat_dim: int, map_feat_dim: int, past_len: int, future_len: int,
-                 intention_points: str | os.PathLike | Sequence | None = None, num_queries: int = 6,
+                 intention_points: str | os.PathLike | Mapping | Sequence | None = None, num_queries: int = 6,
                  d_encoder: int = 256, encoder_layers: int = 6, encoder_heads: int = 8, encoder_knn: int = 16,
                  agent_hidden: int = 256, agent_layers: int = 3, agent_pre_layers: int = 1,
                  map_hidden: int = 64, map_layers: int = 5, map_pre_layers: int = 3,

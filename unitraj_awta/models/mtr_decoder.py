@@ -12,29 +12,31 @@ Tensor = torch.Tensor
 
 
 class QueryDecoderLayer(nn.Module):
-    """MTR's (Conditional-DETR style) decoder layer.
+    """MTR's (Conditional-DETR style) decoder layer, post-norm.
 
     Self-attention among the queries (content + query position); cross-attention in which every head's
-    query is [content ; projected sine embedding of the query's current centre] and its key
-    [content ; projected sine embedding of the key position]; feed-forward; post-norm. In the first
-    layer the query / key positions are also added to the contents (`first`), as in MTR.
+    query is [content + projected query position ; projected sine embedding of the query's current
+    centre] and its key [content + projected key position ; projected key position]; feed-forward.
+    The query / key positions are added to the contents in every layer: MTR builds its decoder layers
+    with `keep_query_pos=True` (one `ca_q_pos` projection per layer, as its parameter count shows).
+    The attention projections have no in-projection of their own (MTR's `without_weight`); the two
+    output projections start with zero bias, as MTR's attention modules.
     """
 
-    def __init__(self, dim: int, num_heads: int, ff_dim: int, dropout: float, first: bool):
+    def __init__(self, dim: int, num_heads: int, ff_dim: int, dropout: float):
         super().__init__()
-        self.num_heads, self.first = num_heads, first
+        self.num_heads, self.dropout = num_heads, dropout
         def lin() -> nn.Linear:
             return nn.Linear(dim, dim)
 
         self.sa_q_content, self.sa_q_pos, self.sa_k_content, self.sa_k_pos = lin(), lin(), lin(), lin()
         self.sa_v, self.sa_out = lin(), lin()
-        self.ca_q_content, self.ca_k_content, self.ca_k_pos, self.ca_v = lin(), lin(), lin(), lin()
-        self.ca_q_sine, self.ca_out = lin(), lin()
-        # only the first layer adds the query position to the content (MTR); later layers would
-        # carry an unused projection
-        self.ca_q_pos = lin() if first else None
+        self.ca_q_content, self.ca_q_pos, self.ca_k_content, self.ca_k_pos = lin(), lin(), lin(), lin()
+        self.ca_v, self.ca_q_sine, self.ca_out = lin(), lin(), lin()
+        for out in (self.sa_out, self.ca_out):
+            nn.init.zeros_(out.bias)
         self.norm1, self.norm2, self.norm3 = nn.LayerNorm(dim), nn.LayerNorm(dim), nn.LayerNorm(dim)
-        self.ff = FeedForward(dim, ff_dim)
+        self.ff = FeedForward(dim, ff_dim, dropout=dropout)
         self.drop = nn.Dropout(dropout)
 
     def forward(self, content: Tensor, query_pos: Tensor, query_sine: Tensor, memory: Tensor,
@@ -42,21 +44,19 @@ class QueryDecoderLayer(nn.Module):
         """content / query_pos / query_sine [B, Q, d], memory / memory_pos [B, S, d],
         mask [B, Q|1, S] bool -> [B, Q, d]."""
         h = self.num_heads
+        p = self.dropout if self.training else 0.0  # on the attention weights, as MTR
         q = split_heads(self.sa_q_content(content) + self.sa_q_pos(query_pos), h)
         k = split_heads(self.sa_k_content(content) + self.sa_k_pos(query_pos), h)
         v = split_heads(self.sa_v(content), h)
-        x = self.norm1(content + self.drop(self.sa_out(merge_heads(attend(q, k, v)))))
+        x = self.norm1(content + self.drop(self.sa_out(merge_heads(attend(q, k, v, dropout_p=p)))))
 
-        q = self.ca_q_content(x)
-        k = self.ca_k_content(memory)
         k_pos = self.ca_k_pos(memory_pos)
-        if self.ca_q_pos is not None:
-            q = q + self.ca_q_pos(query_pos)
-            k = k + k_pos
+        q = self.ca_q_content(x) + self.ca_q_pos(query_pos)
+        k = self.ca_k_content(memory) + k_pos
         q = torch.cat([split_heads(q, h), split_heads(self.ca_q_sine(query_sine), h)], dim=-1)
         k = torch.cat([split_heads(k, h), split_heads(k_pos, h)], dim=-1)
         v = split_heads(self.ca_v(memory), h)
-        x = self.norm2(x + self.drop(self.ca_out(merge_heads(attend(q, k, v, mask)))))
+        x = self.norm2(x + self.drop(self.ca_out(merge_heads(attend(q, k, v, mask, dropout_p=p)))))
         return self.norm3(x + self.drop(self.ff(x)))
 
 
@@ -172,10 +172,10 @@ class MTRDecoder(nn.Module):
         self.dense = DenseFutureHead(dim, future_len, traj_scale, mlp_norm)
         self.register_buffer("channel_scale", channel_scale(traj_scale), persistent=False)
         self.query_mlp = mlp([dim, dim, dim], norm=mlp_norm)
-        self.agent_layers = nn.ModuleList(QueryDecoderLayer(dim, num_heads, 4 * dim, dropout, i == 0)
-                                          for i in range(num_layers))
-        self.map_layers = nn.ModuleList(QueryDecoderLayer(map_dim, num_heads, 4 * map_dim, dropout, i == 0)
-                                        for i in range(num_layers))
+        self.agent_layers = nn.ModuleList(QueryDecoderLayer(dim, num_heads, 4 * dim, dropout)
+                                          for _ in range(num_layers))
+        self.map_layers = nn.ModuleList(QueryDecoderLayer(map_dim, num_heads, 4 * map_dim, dropout)
+                                        for _ in range(num_layers))
         if map_dim != dim:
             self.map_query_content = nn.ModuleList(nn.Linear(dim, map_dim) for _ in range(num_layers))
             self.map_query_pos = nn.Linear(dim, map_dim)

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import torch
 from torch import nn
 
@@ -34,13 +36,23 @@ def polyline_centers(feats: Tensor, mask: Tensor) -> Tensor:
 
 
 class LocalEncoderLayer(nn.Module):
-    """Post-norm transformer layer (MTR): q = k = x + pos, v = x, attention restricted by a mask."""
+    """Post-norm transformer layer (MTR): q = k = x + pos, v = x, attention restricted by a mask.
+
+    Dropout as MTR: on the attention weights, inside the feed-forward and on both residual branches.
+    Init as MTR's attention module: q / k / v weights xavier-uniform over their stacked [3d, d] matrix,
+    zero biases (out projection included); everything else PyTorch's default.
+    """
 
     def __init__(self, dim: int, num_heads: int, ff_dim: int, dropout: float):
         super().__init__()
-        self.attn = MultiHeadAttention(dim, num_heads)
+        self.attn = MultiHeadAttention(dim, num_heads, dropout=dropout)
+        bound = math.sqrt(6.0 / (dim + 3 * dim))
+        for proj in (self.attn.q_proj, self.attn.k_proj, self.attn.v_proj):
+            nn.init.uniform_(proj.weight, -bound, bound)
+            nn.init.zeros_(proj.bias)
+        nn.init.zeros_(self.attn.out_proj.bias)
         self.norm1 = nn.LayerNorm(dim)
-        self.ff = FeedForward(dim, ff_dim)
+        self.ff = FeedForward(dim, ff_dim, dropout=dropout)
         self.norm2 = nn.LayerNorm(dim)
         self.drop = nn.Dropout(dropout)
 
