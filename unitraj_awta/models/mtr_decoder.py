@@ -159,9 +159,10 @@ class MTRDecoder(nn.Module):
         if query_init not in ("zeros", "random"):
             raise ValueError(f"query_init must be 'zeros' (MTR) or 'random', got {query_init!r}")
         # MTR starts every query's content at zero: the queries then differ only through their
-        # intention-point embeddings in the attention logits, and their first trajectories lie ~1 cm apart
-        # (prediction-assigned losses cannot tell them apart). 'random' learns a per-query content
-        # from N(0, 1) instead, as Wayformer's learned queries.
+        # intention-point embeddings in the attention logits, and at init their trajectories nearly
+        # coincide (prediction-assigned losses can hardly tell them apart). 'random' learns a per-query
+        # content from N(0, 1) instead, as Wayformer's learned queries (MF_aWTA's `random_init`, off in
+        # the paper, learns the query-position input instead).
         self.query_content = nn.Parameter(torch.randn(num_queries, dim)) if query_init == "random" else None
         self.num_base, self.num_waypoint = num_base_polylines, num_waypoint_polylines
         self.register_buffer("map_center_offset", torch.tensor(map_center_offset, dtype=torch.float32),
