@@ -18,6 +18,8 @@ import numpy as np
 import torch
 from omegaconf import DictConfig, OmegaConf
 
+from unitraj_awta.checkpoints import CheckpointError
+from unitraj_awta.data.cache import CacheError
 from unitraj_awta.module import datamodule_for, load_module
 from unitraj_awta.submission.common import agent_to_world
 
@@ -100,7 +102,11 @@ def evaluate(cfg: DictConfig) -> dict[str, float]:
 @hydra.main(config_path="conf", config_name="evaluate", version_base="1.3")
 def main(cfg: DictConfig) -> None:
     torch.set_float32_matmul_precision("high")
-    evaluate(cfg)
+    try:
+        evaluate(cfg)
+    except (CacheError, CheckpointError) as exc:  # the message names the file and what to do
+        log.error("%s", exc)
+        raise SystemExit(f"error: {exc}") from None
 
 
 if __name__ == "__main__":

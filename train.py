@@ -26,6 +26,10 @@ from hydra.types import RunMode
 from hydra.utils import instantiate
 from omegaconf import DictConfig, OmegaConf
 
+from unitraj_awta.checkpoints import CheckpointError, verify_checkpoint
+from unitraj_awta.config_checks import ConfigError, check_train_config
+from unitraj_awta.data.cache import CacheError
+from unitraj_awta.guards import NonFiniteError
 from unitraj_awta.module import ForecastModule
 
 log = logging.getLogger("train")
@@ -84,9 +88,29 @@ def fill_intention_points(cfg: DictConfig, datamodule) -> None:
     cfg.model.intention_points = {name: pts.tolist() for name, pts in points.items()}
 
 
+def check_resume(ckpt_path: str | None, trainer_cfg) -> None:
+    """A resume checkpoint must be sound (`verify_checkpoint`) and leave something to train."""
+    if not ckpt_path:
+        return
+    ckpt = verify_checkpoint(ckpt_path)
+    epochs, steps = trainer_cfg.get("max_epochs"), trainer_cfg.get("max_steps", -1)
+    done_epochs = int(ckpt.get("epoch", -1)) + 1
+    done = (epochs is not None and epochs > 0 and done_epochs >= epochs) or (
+        steps is not None and steps > 0 and int(ckpt.get("global_step", 0)) >= steps)
+    if done:
+        raise ConfigError(
+            f"ckpt_path={ckpt_path}: that run already finished ({done_epochs} epoch(s), step "
+            f"{ckpt.get('global_step')}; trainer.max_epochs={epochs}, trainer.max_steps={steps}): nothing to "
+            f"train and no new metrics.json. For its metrics run `python evaluate.py ckpt_path={ckpt_path}`; to "
+            "train longer, raise trainer.max_epochs (a schedule sized by the old value, e.g. OneCycleLR, "
+            "cannot be stretched: start a new run then)")
+
+
 def train(cfg: DictConfig) -> dict:
     """Fit with `cfg` (a composed train.yaml); returns the final validation metrics (metrics.json)."""
     os.environ.setdefault("WANDB_MODE", "offline")
+    check_train_config(cfg)
+    check_resume(cfg.get("ckpt_path"), cfg.trainer)
     check_launch(cfg)
     run_dir = Path(cfg.run_dir)
     run_dir.mkdir(parents=True, exist_ok=True)
@@ -125,7 +149,12 @@ def _finish_logger(logger) -> None:
 
 @hydra.main(config_path="conf", config_name="train", version_base="1.3")
 def main(cfg: DictConfig) -> float | None:
-    metrics = train(cfg)
+    try:
+        metrics = train(cfg)
+    except (ConfigError, CacheError, CheckpointError, NonFiniteError) as exc:
+        # a fault of the input or the config: its message says what to do, a traceback would bury it
+        log.error("%s", exc)
+        raise SystemExit(f"error: {exc}") from None
     # the return value is what sweepers optimise
     return metrics.get("minFDE6")
 

@@ -28,7 +28,7 @@ module:
 
 callbacks:
   best_checkpoint:        # top-k by val minFDE6 (flat names: a "/" from the metric's name would make folders)
-    _target_: lightning.pytorch.callbacks.ModelCheckpoint
+    _target_: unitraj_awta.checkpoints.CheckedCheckpoint   # ModelCheckpoint + a .sha256 beside each file
     dirpath: ${run_dir}/checkpoints
     monitor: val/minFDE6
     mode: min
@@ -37,12 +37,14 @@ callbacks:
     filename: "best-epoch{epoch:03d}-minFDE6_{val/minFDE6:.4f}"
     auto_insert_metric_name: false
   last_checkpoint:        # checkpoints/last.ckpt after every epoch, whatever the metric did (for resume)
-    _target_: lightning.pytorch.callbacks.ModelCheckpoint
+    _target_: unitraj_awta.checkpoints.CheckedCheckpoint
     dirpath: ${run_dir}/checkpoints
     filename: last
     monitor: null
     save_top_k: 1
     enable_version_counter: false
+  nonfinite_guard:        # stop at a NaN / inf loss or gradient, naming the step and the batch's samples
+    _target_: unitraj_awta.guards.NonFiniteGuard
   metrics_file:
     _target_: unitraj_awta.module.MetricsFileWriter
     run_dir: ${run_dir}

@@ -1,9 +1,14 @@
-"""`python -m data_prep <source> ...`: raw scenes -> one agent-centric cache (see README)."""
+"""`python -m data_prep <source> ...`: raw scenes -> one agent-centric cache (see README).
+
+A rerun into an existing --output resumes the very same job only (same source settings, --limit and
+sample config); anything else is refused with the difference named, unless --overwrite.
+ScenarioNet input is read with pickle, which runs code from the files: read only databases you trust."""
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 
 from data_prep.presets import PRESETS, sample_config_from_args
@@ -12,7 +17,10 @@ from data_prep.presets import PRESETS, sample_config_from_args
 def _add_common(p: argparse.ArgumentParser, needs_input: bool) -> None:
     if needs_input:
         p.add_argument("--input", required=True, help="raw data (file, directory or glob)")
-    p.add_argument("--output", required=True, help="cache directory to write (resumes if it exists)")
+    p.add_argument("--output", required=True,
+                   help="cache directory to write (a rerun of the same job resumes; another job is refused)")
+    p.add_argument("--overwrite", action="store_true",
+                   help="rebuild the cache in --output from scratch, even if it holds another job")
     p.add_argument("--workers", type=int, default=1, help="worker processes")
     p.add_argument("--limit", type=int, default=None, help="read at most this many scenes / records")
     p.add_argument("--preset", choices=sorted(PRESETS), default="wayformer",
@@ -60,22 +68,26 @@ def main(argv: list[str] | None = None) -> int:
     syn.add_argument("--dense", action="store_true", help="realistic-size scenes (~80 tracks, ~300 polylines)")
     for name, what in (("av2", "Argoverse 2 motion forecasting split directory"),
                        ("womd", "WOMD TFRecord file, directory or glob"),
-                       ("scenarionet", "ScenarioNet database directory")):
-        _add_common(sub.add_parser(name, help=what), needs_input=True)
+                       ("scenarionet", "ScenarioNet database directory (read with pickle: TRUSTED input only, "
+         "a pickle runs code from the file)")):
+        _add_common(sub.add_parser(name, help=what, description=what), needs_input=True)
     sub.add_parser("intention-points", help="k-means intention points from a cache (see --help)")
     args = parser.parse_args(argv)
 
     from data_prep.pipeline import run_pipeline
     from unitraj_awta.data.cache import CacheError
 
+    if getattr(args, "input", None):
+        args.input = os.path.expanduser(args.input)  # also when quoted, as for a glob
+    args.output = os.path.expanduser(args.output)
     try:
         cfg = sample_config_from_args(args)
         source = build_source(args)
         manifest = run_pipeline(source, args.output, cfg, workers=args.workers, limit=args.limit,
-                                progress=not args.no_progress,
+                                progress=not args.no_progress, overwrite=args.overwrite,
                                 source_args={k: v for k, v in vars(args).items()
                                              if k in ("input", "num_scenes", "seed", "dense", "preset")})
-    except (FileNotFoundError, NotADirectoryError, ValueError, CacheError) as exc:
+    except (OSError, ValueError, CacheError) as exc:  # CacheError, SampleConfigError are ValueErrors
         print(f"error: {exc}", file=sys.stderr)
         return 2
     print(json.dumps({"output": args.output, **manifest["counts"]}, indent=2))

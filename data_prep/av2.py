@@ -26,7 +26,7 @@ from av2.geometry.interpolate import NUM_CENTERLINE_INTERP_PTS, compute_midpoint
 from av2.map.lane_segment import LaneMarkType, LaneType
 from av2.map.map_api import ArgoverseStaticMap
 
-from data_prep.source import Failure, SceneSource
+from data_prep.source import NOTE_PREFIX, Failure, SceneSource
 from unitraj_awta.scene import ObjectType, PolylineType, Scene, SceneError, TrackRole, close_polygon
 
 #: AV2's official current frame: 50 observed steps (5 s) then 60 to predict (6 s), 110 in all.
@@ -244,7 +244,7 @@ def _scene_from_av2(scenario_parquet, map_json, centerlines) -> Scene:
     step = cols["timestep"].astype(np.int64)
     if step.min() < 0 or step.max() >= T:
         bad = int(np.flatnonzero((step < 0) | (step >= T))[0])
-        raise SceneError(f"scene {sid!r} (av2): track {track_id[bad]!r}: timestep {step[bad]} "
+        raise SceneError(f"scene {sid!r} (av2): track {str(track_id[bad])!r}: timestep {step[bad]} "
                          f"outside [0, {T})")
 
     positions = np.zeros((A, T, 3), np.float32)
@@ -265,18 +265,24 @@ def _scene_from_av2(scenario_parquet, map_json, centerlines) -> Scene:
     category = cols["object_category"].astype(np.int64)[first]
     if category.min() < TrackRole.FRAGMENT or category.max() > TrackRole.FOCAL:
         i = int(np.flatnonzero((category < 0) | (category > 3))[0])
-        raise SceneError(f"scene {sid!r} (av2): track {ids[i]!r}: unknown object_category {category[i]}")
+        raise SceneError(f"scene {sid!r} (av2): track {str(ids[i])!r}: unknown object_category {category[i]}")
     role = category.astype(np.int8)  # AV2's TrackCategory numbering is ours
 
     if not map_json.is_file():
         raise SceneError(f"missing map JSON {map_json.name} in {map_json.parent}")
-    polylines, types, map_ids = _map_polylines(map_json, centerlines)
+    try:
+        polylines, types, map_ids = _map_polylines(map_json, centerlines)
+    except (TypeError, AttributeError, KeyError, ValueError) as e:
+        raise SceneError(f"scene {sid!r} (av2): {_map_json_problem(map_json) or f'unreadable map: {e!r}'}") from None
     offsets = np.zeros(len(polylines) + 1, np.int64)
     offsets[1:] = np.cumsum([len(p) for p in polylines])
     map_points = (np.concatenate(polylines, 0) if polylines else np.zeros((0, 3))).astype(np.float32)
 
     meta = {"city": str(cols["city"]), "focal_track_id": str(cols["focal_track_id"]),
             "start_timestamp_ns": float(ts_ns[0])}
+    focal = str(cols["focal_track_id"])
+    if focal and focal not in set(ids.tolist()):  # the scene is kept (its scored tracks still count)
+        meta[NOTE_PREFIX + "focal_track_without_rows"] = f"focal track {focal!r} has no rows in {parquet.name}"
     if cols.get("map_id") is not None:
         meta["map_id"] = str(cols["map_id"])
     if cols.get("slice_id") is not None:
@@ -304,6 +310,27 @@ def _scene_from_av2(scenario_parquet, map_json, centerlines) -> Scene:
     ).validate()
 
 
+_MAP_SECTIONS = ("lane_segments", "pedestrian_crossings", "drivable_areas")
+
+
+def _map_json_problem(map_json: Path) -> str | None:
+    """Why a log map JSON is not the object av2 reads (None if its top level looks right); only called
+    after av2's reader failed, to name the fault instead of a bare TypeError."""
+    import json
+
+    try:
+        data = json.loads(map_json.read_text())
+    except (OSError, ValueError) as e:
+        return f"map JSON {map_json.name}: not valid JSON ({e})"
+    if not isinstance(data, dict):
+        return f"map JSON {map_json.name}: expected an object with {list(_MAP_SECTIONS)}, got a {type(data).__name__}"
+    for key in _MAP_SECTIONS:
+        if key in data and not isinstance(data[key], dict):
+            return f"map JSON {map_json.name}: {key!r} must be an object of id -> entry, got a {type(data[key]).__name__}"
+    missing = [k for k in _MAP_SECTIONS[:1] if k not in data]
+    return f"map JSON {map_json.name}: missing {missing}" if missing else None
+
+
 def _scenario_files(directory: Path) -> tuple[Path | None, Path]:
     """(scenario parquet or None, expected map JSON path) of one scenario directory."""
     sid = directory.name
@@ -326,10 +353,16 @@ class Av2Source(SceneSource):
     items_per_shard = 64
 
     def __init__(self, input_dir: str | os.PathLike):
-        self.input_dir = Path(input_dir)
+        self.input_dir = Path(input_dir).expanduser()
+
+    def settings(self) -> dict:
+        return {"input": os.path.abspath(self.input_dir)}
 
     def work_items(self) -> list[str]:
         root = self.input_dir
+        if root.is_file():
+            raise NotADirectoryError(f"AV2 input must be a split directory (of scenario directories) or one "
+                                     f"scenario directory, not a file: {root}")
         if not root.is_dir():
             raise FileNotFoundError(f"AV2 input directory does not exist: {root}")
         if any(root.glob("scenario_*.parquet")):

@@ -213,6 +213,10 @@ def scene_from_scenarionet(sd: dict) -> Scene:
     for key in ("tracks", "map_features", "metadata"):
         if key not in sd:
             raise SceneError(f"not a ScenarioNet scenario: missing key {key!r}")
+    for key, kinds in (("metadata", (dict,)), ("tracks", (dict,)), ("map_features", (dict, type(None))),
+                       ("dynamic_map_states", (dict, type(None)))):
+        if key in sd and not isinstance(sd[key], kinds):
+            raise SceneError(f"not a ScenarioNet scenario: {key!r} is a {type(sd[key]).__name__}, expected a dict")
     meta = sd["metadata"]
     sid = str(meta.get("scenario_id", sd.get("id", "")))
     tracks = sd["tracks"]
@@ -285,21 +289,42 @@ def _load_pickle(path: Path):
         return pickle.load(f)  # trusted input only (see module docstring)
 
 
+def _load_index(path: Path):
+    """An index pickle of the database; a truncated or corrupt one is a `ValueError` naming it."""
+    try:
+        return _load_pickle(path)
+    except Exception as e:  # EOFError, UnpicklingError, ...: the run cannot start without its index
+        raise ValueError(f"{path}: cannot read the database index: {type(e).__name__}: {e} "
+                         "(truncated or not a pickle?)") from None
+
+
 def database_files(db_dir: str | os.PathLike) -> list[str]:
     """Paths of all scenario files of a ScenarioNet database, resolved through its mapping, sorted.
 
     Uses `dataset_mapping.pkl` (file -> folder relative to the database) when present, else the
     files named in `dataset_summary.pkl`, else the `sd_*.pkl` files of the folder.
     """
-    root = Path(db_dir)
+    root = Path(db_dir).expanduser()
+    if root.is_file():
+        raise NotADirectoryError(f"ScenarioNet input must be a database directory (with {SUMMARY_FILE}), "
+                                 f"not a file: {root}")
     if not root.is_dir():
         raise FileNotFoundError(f"ScenarioNet database directory does not exist: {root}")
     mapping: dict[str, str] = {}
     if (root / MAPPING_FILE).is_file():
-        mapping = dict(_load_pickle(root / MAPPING_FILE))
+        found = _load_index(root / MAPPING_FILE)
+        if not isinstance(found, dict) or not all(isinstance(k, str) and isinstance(v, str)
+                                                  for k, v in found.items()):
+            raise ValueError(f"{root / MAPPING_FILE}: expected a dict of scenario file -> folder (str -> str), "
+                             f"got a {type(found).__name__}; rebuild the database's index with ScenarioNet")
+        mapping = dict(found)
     if (root / SUMMARY_FILE).is_file():
-        for name in _load_pickle(root / SUMMARY_FILE):
-            mapping.setdefault(name, "")
+        summary = _load_index(root / SUMMARY_FILE)
+        if not isinstance(summary, dict):
+            raise ValueError(f"{root / SUMMARY_FILE}: expected a dict of scenario file -> summary, got a "
+                             f"{type(summary).__name__}; rebuild the database's index with ScenarioNet")
+        for name in summary:
+            mapping.setdefault(str(name), "")
     if not mapping:
         mapping = {p.name: "" for p in root.glob("sd_*.pkl")}
     if not mapping:
@@ -315,7 +340,10 @@ class ScenarioNetSource(SceneSource):
     items_per_shard = 64
 
     def __init__(self, input_dir: str | os.PathLike):
-        self.input_dir = Path(input_dir)
+        self.input_dir = Path(input_dir).expanduser()
+
+    def settings(self) -> dict:
+        return {"input": os.path.abspath(self.input_dir)}
 
     def work_items(self) -> list[str]:
         return database_files(self.input_dir)

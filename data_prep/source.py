@@ -15,6 +15,11 @@ from dataclasses import asdict, dataclass
 from unitraj_awta.scene import Scene
 
 
+#: a `Scene.meta` key starting with this is a note on an accepted scene (e.g. "note:focal_track_without_rows"
+#: -> what was odd); the pipeline counts notes by name in the manifest (`counts.scene_notes`, `notes`)
+NOTE_PREFIX = "note:"
+
+
 @dataclass(frozen=True)
 class Failure:
     """One record that could not be turned into a scene (or a scene that yielded no usable sample)."""
@@ -42,6 +47,11 @@ class SceneSource(ABC):
     def work_items(self) -> list[str]:
         """All work items, sorted. Raise `FileNotFoundError`/`ValueError` if the input is unusable
         (missing or empty directory): that is a run that cannot start, not a skipped record."""
+
+    def settings(self) -> dict:
+        """What selects this source's input (paths, seed, count...), JSON-able. Recorded in the cache's
+        job file: a rerun into the same output resumes only a source with the very same settings."""
+        return {}
 
     @abstractmethod
     def read(self, item: str) -> Iterator[Scene | Failure]:

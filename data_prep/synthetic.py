@@ -295,6 +295,9 @@ class SyntheticSource(SceneSource):
             raise ValueError(f"--num-scenes must be positive, got {num_scenes}")
         self.num_scenes, self.seed, self.dense = num_scenes, seed, dense
 
+    def settings(self) -> dict:
+        return {"num_scenes": int(self.num_scenes), "seed": int(self.seed), "dense": bool(self.dense)}
+
     def work_items(self) -> list[str]:
         return [str(i) for i in range(self.num_scenes)]
 

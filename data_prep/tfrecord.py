@@ -19,6 +19,7 @@ import struct
 from collections.abc import Iterable, Iterator
 
 import google_crc32c
+import numpy as np
 
 _HEADER = 12  # 8-byte length + 4-byte length CRC
 _FOOTER = 4  # payload CRC
@@ -96,12 +97,58 @@ def read_record_at(path: str | os.PathLike, offset: int) -> bytes:
         return _read_payload(f, path, offset, length)
 
 
-def index_records(path: str | os.PathLike) -> list[int]:
-    """Byte offsets of all records, found by reading only the headers (length CRC checked).
+_SCAN_CHUNK = 1 << 22
 
-    A record whose header is bad or truncated is still listed, as the last offset: nothing after it
-    can be located, and reading it (`read_record_at`) raises the `RecordError` that says why. Payload
-    CRCs are not checked here; a bad payload does not hide the records after it.
+
+def _valid_record_at(f, offset: int, size: int) -> bool:
+    """Whether a whole record with both CRCs right starts at `offset` (`f` is positioned anywhere)."""
+    f.seek(offset)
+    header = f.read(_HEADER)
+    if len(header) < _HEADER or masked_crc(header[:8]) != struct.unpack("<I", header[8:])[0]:
+        return False
+    (length,) = struct.unpack("<Q", header[:8])
+    if offset + _HEADER + length + _FOOTER > size:
+        return False
+    payload = f.read(length)
+    footer = f.read(_FOOTER)
+    return len(footer) == _FOOTER and masked_crc(payload) == struct.unpack("<I", footer)[0]
+
+
+def next_valid_record(path: str | os.PathLike, start: int) -> int | None:
+    """The first offset >= `start` where a whole record with a right length CRC *and* payload CRC
+    begins (how to resynchronise after a corrupted length field), or None if there is none.
+
+    Only positions whose 12-byte header passes the length CRC are tried further (a false match is a
+    1-in-2^32 event per byte, then the payload CRC must match too).
+    """
+    path = str(path)
+    size = os.path.getsize(path)
+    with open(path, "rb") as f:
+        pos = max(int(start), 0)
+        while pos + _HEADER + _FOOTER <= size:
+            f.seek(pos)
+            block = f.read(_SCAN_CHUNK + _HEADER)
+            last = min(len(block) - _HEADER, _SCAN_CHUNK - 1)
+            b = np.frombuffer(block, np.uint8)
+            # a record's length field fits the file: its high bytes are zero (records < 1 TiB)
+            zero_high = (b[5:last + 6] == 0) & (b[6:last + 7] == 0) & (b[7:last + 8] == 0)
+            for i in np.flatnonzero(zero_high).tolist():
+                if masked_crc(block[i:i + 8]) != int.from_bytes(block[i + 8:i + 12], "little"):
+                    continue
+                if _valid_record_at(f, pos + i, size):
+                    return pos + i
+            pos += last + 1
+    return None
+
+
+def index_records(path: str | os.PathLike, skipped: list[tuple[int, int]] | None = None) -> list[int]:
+    """Byte offsets of all records, found by reading the headers (length CRC checked).
+
+    A record whose header is bad or truncated is still listed (reading it with `read_record_at`
+    raises the `RecordError` that says why); the scan then resynchronises on the next offset where a
+    whole record with both CRCs right begins (`next_valid_record`) and goes on from there. Each
+    unreadable stretch is appended to `skipped` as (start offset, bytes skipped). Payload CRCs of
+    records with a good header are not checked here; a bad payload does not hide the records after it.
     """
     path = str(path)
     size = os.path.getsize(path)
@@ -114,7 +161,13 @@ def index_records(path: str | os.PathLike) -> list[int]:
             try:
                 length = _read_header(f, path, offset, size)
             except RecordError:
-                break
+                resume = next_valid_record(path, offset + 1)
+                if skipped is not None:
+                    skipped.append((offset, (size if resume is None else resume) - offset))
+                if resume is None:
+                    break
+                offset = resume
+                continue
             offset += _HEADER + length + _FOOTER
     return offsets
 

@@ -41,7 +41,7 @@ from data_prep.protowire import (
     scalar_prefix_pattern,
 )
 from data_prep.source import Failure, SceneSource
-from data_prep.tfrecord import RecordError, index_records, read_record_at
+from data_prep.tfrecord import RecordError, index_records, next_valid_record, read_record_at
 from unitraj_awta.scene import ObjectType, PolylineType, Scene, SceneError, TrackRole, close_polygon
 
 #: WOMD's official current frame (1.1 s of history at 10 Hz); the proto carries it too.
@@ -451,7 +451,7 @@ def _convert(scenario, read_states, read_map, read_signals) -> Scene:
 
 def _tfrecord_files(spec: str | os.PathLike) -> list[str]:
     """A file, a directory (its files named *tfrecord*) or a glob -> sorted list of files."""
-    spec = str(spec)
+    spec = os.path.expanduser(str(spec))
     if os.path.isfile(spec):
         return [spec]
     if os.path.isdir(spec):
@@ -466,6 +466,17 @@ def _tfrecord_files(spec: str | os.PathLike) -> list[str]:
     return files
 
 
+def _skipped(path: str, offset: int, reason: str) -> str:
+    """For a record whose header is bad: how many bytes the reader skips to resynchronise."""
+    if "CRC mismatch in payload" in reason:
+        return ""  # the header was right: the next record is where it says
+    size = os.path.getsize(path)
+    resume = next_valid_record(path, offset + 1)
+    if resume is None:
+        return f"; skipped the last {size - offset} bytes of the file (no valid record after it)"
+    return f"; skipped {resume - offset} bytes to the next valid record at byte {resume}"
+
+
 class WomdSource(SceneSource):
     """WOMD TFRecords (a file, a directory or a glob); one work item per record, "path#offset"."""
 
@@ -473,14 +484,20 @@ class WomdSource(SceneSource):
     items_per_shard = 64
 
     def __init__(self, input: str | os.PathLike):
-        self.input = str(input)
+        self.input = os.path.expanduser(str(input))
+
+    def settings(self) -> dict:
+        return {"input": os.path.abspath(self.input)}
 
     def work_items(self) -> list[str]:
-        """Files sorted by path; within a file, records in byte order. A file with a bad or truncated
-        header ends with that record's offset (reading it yields the Failure that says why)."""
+        """Files sorted by path; within a file, records in byte order. A record with a bad or truncated
+        header is listed too (reading it yields the Failure that says why and how many bytes were
+        skipped); the scan resynchronises on the next whole record after it. An empty file is one
+        item, "path#0", whose Failure names it."""
         items = []
         for path in _tfrecord_files(self.input):
-            items.extend(f"{path}#{offset}" for offset in index_records(path))
+            offsets = index_records(path)
+            items.extend(f"{path}#{offset}" for offset in (offsets or [0]))
         return items
 
     def read(self, item: str) -> Iterator[Scene | Failure]:
@@ -492,9 +509,12 @@ class WomdSource(SceneSource):
             return
         record = str(offset)
         try:
+            if offset == 0 and os.path.getsize(path) == 0:
+                yield Failure(path, record, "empty TFRecord file (0 bytes): no record to read")
+                return
             payload = read_record_at(path, offset)
         except RecordError as e:
-            yield Failure(path, record, e.reason)
+            yield Failure(path, record, e.reason + _skipped(path, offset, e.reason))
             return
         except OSError as e:
             yield Failure(path, record, f"cannot read file: {e}")

@@ -80,14 +80,16 @@ def test_flipped_payload_crc_byte(tmp_path):
     assert read_record_at(path, offsets[1]) == PAYLOADS[1]
 
 
-def test_flipped_length_crc_byte_ends_the_index(tmp_path):
+def test_flipped_length_crc_byte_resynchronises_the_index(tmp_path):
     path = tmp_path / "r.tfrecord"
     offsets = write_records(path, PAYLOADS)
     _flip(path, offsets[2] + 9)
     with pytest.raises(RecordError, match="CRC mismatch in length"):
         read_record_at(path, offsets[2])
-    # a length that cannot be trusted hides what follows: listed last, so its failure is reported
-    assert index_records(path) == offsets[:3]
+    # the bad record is listed (its failure is reported), then the scan finds the next whole record
+    skipped = []
+    assert index_records(path, skipped) == offsets
+    assert skipped == [(offsets[2], offsets[3] - offsets[2])]
     assert read_record_at(path, offsets[1]) == PAYLOADS[1]
 
 

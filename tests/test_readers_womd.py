@@ -131,7 +131,7 @@ def test_bad_records_are_named_failures_and_the_rest_still_read(tmp_path):
     assert fails[7].reason.startswith("truncated record")
 
 
-def test_flipped_length_crc_is_reported_and_earlier_records_read(tmp_path):
+def test_flipped_length_crc_is_reported_and_the_other_records_read(tmp_path):
     good = _sample_payload()
     path = tmp_path / "a.tfrecord"
     offsets = write_records(path, [good, good, good])
@@ -142,10 +142,13 @@ def test_flipped_length_crc_is_reported_and_earlier_records_read(tmp_path):
         f.write(bytes([b[0] ^ 0x04]))
     source = WomdSource(str(path))
     items = source.work_items()
-    assert items == [f"{path}#{offsets[0]}", f"{path}#{offsets[1]}"]
-    first, second = (list(source.read(i))[0] for i in items)
-    assert isinstance(first, Scene)
-    assert isinstance(second, Failure) and second.reason == "CRC mismatch in length"
+    # the scan resynchronises on the record after the bad header (both CRCs checked)
+    assert items == [f"{path}#{o}" for o in offsets]
+    first, second, third = (list(source.read(i))[0] for i in items)
+    assert isinstance(first, Scene) and isinstance(third, Scene)
+    assert isinstance(second, Failure) and second.reason == (
+        f"CRC mismatch in length; skipped {offsets[2] - offsets[1]} bytes to the next valid record at byte "
+        f"{offsets[2]}")
     assert second.record == str(offsets[1])
 
 

@@ -26,6 +26,8 @@ from omegaconf import DictConfig, OmegaConf
 from torch.utils.data import DistributedSampler, RandomSampler
 from torchmetrics import MeanMetric, Metric
 
+from unitraj_awta.checkpoints import verify_checkpoint
+from unitraj_awta.config_checks import check_module_config
 from unitraj_awta.data.batch import Batch
 from unitraj_awta.losses.objective import effective_hypotheses
 from unitraj_awta.losses.schedules import Progress
@@ -95,6 +97,7 @@ class ForecastModule(L.LightningModule):
                  data: Mapping | None = None) -> None:
         super().__init__()
         model, loss, optim, data = _plain(model), _plain(loss), _plain(optim), _plain(data)
+        check_module_config(model, loss, optim, num_modes)  # names the key of a value that cannot train
         # plain containers only, so checkpoints load with weights_only=True
         self.save_hyperparameters({"model": model, "loss": loss, "optim": optim, "num_modes": num_modes,
                                    "miss_threshold": miss_threshold, "breakdowns": breakdowns, "seed": seed,
@@ -250,7 +253,9 @@ class ForecastModule(L.LightningModule):
 
 
 def load_module(ckpt_path: str | Path, map_location: str | torch.device = "cpu", **overrides) -> ForecastModule:
-    """A `ForecastModule` rebuilt from a checkpoint's hyper-parameters and weights (weights_only load)."""
+    """A `ForecastModule` rebuilt from a checkpoint's hyper-parameters and weights (weights_only load),
+    after `verify_checkpoint` (empty, corrupt, checksum-mismatched or non-finite files are refused)."""
+    verify_checkpoint(ckpt_path)
     return ForecastModule.load_from_checkpoint(str(ckpt_path), map_location=map_location, weights_only=True,
                                                **overrides)
 

@@ -164,7 +164,7 @@ class Scene:
 
         Returns self so readers can `return Scene(...).validate()`.
         """
-        where = f"scene {self.scenario_id!r} ({self.source})"
+        where = f"scene {str(self.scenario_id)!r} ({self.source})"  # str: not np.str_('...')
         A, T = self.positions.shape[:2] if self.positions.ndim == 3 else (-1, -1)
         if self.positions.ndim != 3 or self.positions.shape[2] != 3:
             raise SceneError(f"{where}: positions must be [A, T, 3], got {self.positions.shape}")

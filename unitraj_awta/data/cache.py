@@ -1,9 +1,12 @@
 """The sample cache: sharded, memory-mapped numpy arrays with a JSON manifest. No pickle.
 
 Layout of a cache directory:
+    job.json                  the job (source settings, limit, sample config, shard size), written
+                              before the first shard: a rerun resumes only this very job
     manifest.json             schema version, sample config, source, counts, failures, shard list
     shard_00000/              one directory of `.npy` files per shard (ragged data as flat arrays
       report.json             + offsets, so only what is valid is stored); report.json marks it finished
+                              and records the work items and sample config it was written with
 
 Each scene's map segments are stored once per shard (`seg_*`, `scene_*`); a sample keeps the indices
 of its segments (`map_index`) and its frame (`origin`, `origin_z`); its agent-frame map is rebuilt at
@@ -46,12 +49,18 @@ def shard_name(index: int) -> str:
 
 
 def write_json_atomic(path: Path, obj: dict) -> None:
+    """Write `obj` as JSON under a temporary name, then rename; a failed write (disk full) leaves
+    nothing behind and raises `CacheError` naming the file."""
     tmp = path.with_name(path.name + f".tmp-{os.getpid()}")
-    with open(tmp, "w") as f:
-        json.dump(obj, f, indent=2, sort_keys=True)
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(tmp, path)
+    try:
+        with open(tmp, "w") as f:
+            json.dump(obj, f, indent=2, sort_keys=True)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except OSError as e:
+        tmp.unlink(missing_ok=True)
+        raise CacheError(f"{path}: cannot write: {e.strerror or e}") from e
 
 
 def _pack(samples: list[Sample], cfg: SampleConfig) -> dict[str, np.ndarray]:
@@ -121,15 +130,21 @@ def write_shard(out_dir: Path, index: int, samples: list[Sample], cfg: SampleCon
     tmp = out_dir / f"{shard_name(index)}.tmp-{os.getpid()}"
     if tmp.exists():
         shutil.rmtree(tmp)
-    tmp.mkdir(parents=True)
-    for name, arr in _pack(samples, cfg).items():
-        np.save(tmp / f"{name}.npy", arr, allow_pickle=False)
+    arrays = _pack(samples, cfg)
     report = dict(report, samples_written=len(samples))
-    with open(tmp / SHARD_REPORT, "w") as f:
-        json.dump(report, f, indent=2, sort_keys=True)
-    if final.exists():  # an unfinished leftover (no report): replace it
-        shutil.rmtree(final)
-    os.rename(tmp, final)
+    try:
+        tmp.mkdir(parents=True)
+        for name, arr in arrays.items():
+            np.save(tmp / f"{name}.npy", arr, allow_pickle=False)
+        with open(tmp / SHARD_REPORT, "w") as f:
+            json.dump(report, f, indent=2, sort_keys=True)
+        if final.exists():  # an unfinished leftover (no report): replace it
+            shutil.rmtree(final)
+        os.rename(tmp, final)
+    except OSError as e:  # e.g. disk full: leave no half-written shard behind
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise CacheError(f"{final}: cannot write the shard: {e.strerror or e} (finished shards are kept; "
+                         "free space and rerun the same command to resume)") from e
     return final
 
 
@@ -196,6 +211,12 @@ class CacheReader:
             if entry["samples"] == 0:
                 continue
             shard = _Shard(self.root / entry["name"])
+            written_with = (read_shard_report(self.root, int(entry["name"].split("_")[-1])) or {}).get(
+                "sample_config")
+            diff = config_mismatch(self.manifest["sample_config"], written_with) if written_with else None
+            if diff:
+                raise CacheError(f"{shard.path}: written with another sample config than the manifest's: {diff}; "
+                                 "rebuild the cache")
             if shard.size != entry["samples"]:
                 raise CacheError(f"{shard.path}: holds {shard.size} samples, manifest says {entry['samples']}")
             self._starts.append(total)

@@ -8,9 +8,11 @@ from pathlib import Path
 import lightning as L
 from torch.utils.data import DataLoader
 
+from unitraj_awta.data.cache import CacheError
 from unitraj_awta.data.dataset import SampleDataset, collate_samples
 from unitraj_awta.data.features import MAP_FEAT_DIM, FeatureConfig
 from unitraj_awta.data.features import agent_feat_dim as feat_dim_for
+from unitraj_awta.data.sample_checks import check_sample_config
 from unitraj_awta.data.samples import SampleConfig
 
 log = logging.getLogger(__name__)
@@ -40,6 +42,17 @@ def ensure_synthetic_split(cache_dir: str | Path, num_scenes: int, seed: int, cf
                  source_args={"num_scenes": num_scenes, "seed": seed})
 
 
+def empty_cache_message(cache_dir: str | Path, split: str, manifest: dict) -> str:
+    """Why a cache with no sample cannot be used, with what its manifest says about the build."""
+    counts = manifest.get("counts", {})
+    reasons = sorted({f.get("reason", "")[:120] for f in manifest.get("failures", [])})[:3]
+    hint = f"; first failure reasons: {reasons}" if reasons else ""
+    return (f"data.{split}_dir={cache_dir}: the cache holds no samples (work items {counts.get('work_items')}, "
+            f"scenes read {counts.get('scenes_read')}, failed {counts.get('scenes_failed')}, dropped "
+            f"{counts.get('samples_dropped')}){hint}. Rebuild it (python -m data_prep ...) from input that "
+            "has agents to predict, or point data." + split + "_dir at another cache")
+
+
 class ForecastDataModule(L.LightningDataModule):
     """Train / val / test loaders over caches built with `sample` config.
 
@@ -58,6 +71,7 @@ class ForecastDataModule(L.LightningDataModule):
                  agent_feat_dim: int | None = None, map_feat_dim: int | None = None,
                  past_len: int | None = None, future_len: int | None = None, **_: object):
         super().__init__()
+        check_sample_config(dict(sample), prefix="data.sample.")
         self.sample = SampleConfig.from_dict(dict(sample))
         self.features = FeatureConfig(**(features or {}))
         checks = {"agent_feat_dim": (agent_feat_dim, feat_dim_for(self.sample.past_len)),
@@ -89,7 +103,10 @@ class ForecastDataModule(L.LightningDataModule):
         if split not in self.datasets:
             if not self.dirs[split]:
                 raise ValueError(f"data.{split}_dir is not set")
-            self.datasets[split] = SampleDataset(self.dirs[split], self.sample, self.features)
+            dataset = SampleDataset(self.dirs[split], self.sample, self.features)
+            if len(dataset) == 0:
+                raise CacheError(empty_cache_message(self.dirs[split], split, dataset.reader.manifest))
+            self.datasets[split] = dataset
         return self.datasets[split]
 
     def setup(self, stage: str | None = None) -> None:

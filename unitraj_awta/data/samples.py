@@ -276,6 +276,8 @@ def select_agents_to_predict(scene: Scene, cfg: SampleConfig, cur: int, report: 
     out = []
     for i in candidates:
         if int(scene.object_type[i]) not in wanted:
+            if scene.to_predict[i]:  # a track the dataset asks to predict: say why it has no sample
+                report.dropped[f"object_type_not_selected_{ObjectType(int(scene.object_type[i])).name}"] += 1
             continue
         if not scene.valid[i, cur]:
             report.dropped["invalid_at_current"] += 1
