@@ -1,0 +1,75 @@
+"""Cost of the training guards (docs/failures.md): `NonFiniteGuard`'s gradient check per optimizer step,
+against the model's forward + backward of one batch, on the same model and batch in the same run.
+
+    python -m benchmarks.bench_guards [--model wayformer_tiny] [--batch 16] [--repeats 20]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+from types import SimpleNamespace
+
+import torch
+from hydra import compose, initialize_config_dir
+from hydra.utils import instantiate
+
+from unitraj_awta.guards import NonFiniteGuard
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def synthetic_batch(size: int):
+    """One collated batch of `size` samples from a small synthetic cache (built in a temporary folder)."""
+    import tempfile
+
+    from data_prep.pipeline import run_pipeline
+    from data_prep.synthetic import SyntheticSource
+    from unitraj_awta.data.dataset import SampleDataset, collate_samples
+    from unitraj_awta.data.samples import SampleConfig
+
+    out = Path(tempfile.mkdtemp()) / "cache"
+    run_pipeline(SyntheticSource(max(4, size // 2), seed=0), out, SampleConfig(), progress=False)
+    ds = SampleDataset(str(out), SampleConfig())
+    return collate_samples([ds[i] for i in range(min(size, len(ds)))])
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--model", default="wayformer_tiny")
+    ap.add_argument("--batch", type=int, default=16)
+    ap.add_argument("--repeats", type=int, default=20)
+    args = ap.parse_args()
+    torch.manual_seed(0)
+    with initialize_config_dir(str(REPO / "conf"), version_base="1.3"):
+        cfg = compose("train", [f"model={args.model}", "run_dir=/tmp/unused", "run_name=x"])
+    model = instantiate(cfg.model)
+    batch = synthetic_batch(args.batch)
+    guard = NonFiniteGuard()
+    guard.on_train_batch_start(SimpleNamespace(global_step=0, current_epoch=0), model, batch, 0)
+
+    def step() -> None:
+        model.zero_grad(set_to_none=True)
+        pred = model(batch)
+        pred.trajs.float().square().mean().backward()
+
+    step()
+    fb, guard_s = [], []
+    for _ in range(args.repeats):
+        t0 = time.perf_counter()
+        step()
+        fb.append(time.perf_counter() - t0)
+        t0 = time.perf_counter()
+        guard.on_before_optimizer_step(None, model, None)
+        guard_s.append(time.perf_counter() - t0)
+    fb.sort(), guard_s.sort()
+    med_fb, med_guard = fb[len(fb) // 2], guard_s[len(guard_s) // 2]
+    print(json.dumps({"model": args.model, "batch": args.batch, "params": sum(p.numel() for p in model.parameters()),
+                      "forward_backward_ms": 1000 * med_fb, "guard_ms": 1000 * med_guard,
+                      "guard_share": med_guard / med_fb}, indent=2))
+
+
+if __name__ == "__main__":
+    main()
