@@ -14,7 +14,6 @@ from dataclasses import asdict, dataclass
 
 from unitraj_awta.scene import Scene
 
-
 #: a `Scene.meta` key starting with this is a note on an accepted scene (e.g. "note:focal_track_without_rows"
 #: -> what was odd); the pipeline counts notes by name in the manifest (`counts.scene_notes`, `notes`)
 NOTE_PREFIX = "note:"

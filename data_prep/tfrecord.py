@@ -118,8 +118,8 @@ def next_valid_record(path: str | os.PathLike, start: int) -> int | None:
     """The first offset >= `start` where a whole record with a right length CRC *and* payload CRC
     begins (how to resynchronise after a corrupted length field), or None if there is none.
 
-    Only positions whose 12-byte header passes the length CRC are tried further (a false match is a
-    1-in-2^32 event per byte, then the payload CRC must match too).
+    Only positions whose length is < 4 GiB and whose 12-byte header passes the length CRC are tried
+    further (a false match is a 1-in-2^32 event per byte, then the payload CRC must match too).
     """
     path = str(path)
     size = os.path.getsize(path)
@@ -130,8 +130,9 @@ def next_valid_record(path: str | os.PathLike, start: int) -> int | None:
             block = f.read(_SCAN_CHUNK + _HEADER)
             last = min(len(block) - _HEADER, _SCAN_CHUNK - 1)
             b = np.frombuffer(block, np.uint8)
-            # a record's length field fits the file: its high bytes are zero (records < 1 TiB)
-            zero_high = (b[5:last + 6] == 0) & (b[6:last + 7] == 0) & (b[7:last + 8] == 0)
+            # candidates: the 4 high bytes of the length are zero (records < 4 GiB, as every WOMD one)
+            zero_high = ((b[4:last + 5] == 0) & (b[5:last + 6] == 0) & (b[6:last + 7] == 0)
+                         & (b[7:last + 8] == 0))
             for i in np.flatnonzero(zero_high).tolist():
                 if masked_crc(block[i:i + 8]) != int.from_bytes(block[i + 8:i + 12], "little"):
                     continue

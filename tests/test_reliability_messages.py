@@ -64,8 +64,8 @@ def test_d23_track_ids_print_as_plain_strings(tmp_path):
 
 
 def test_d23_scene_validation_prints_plain_ids():
-    from unitraj_awta.scene import SceneError
     from tests.scenes import straight_scene
+    from unitraj_awta.scene import SceneError
 
     scene = straight_scene()
     scene.scenario_id = np.str_("138951")

@@ -41,7 +41,10 @@ def test_d1_other_seed_is_refused_naming_it_and_overwrite_rebuilds(tmp_path):
     with pytest.raises(CacheError, match=r"source setting 'seed': cache has 1, this run asks for 2.*--overwrite"):
         run_pipeline(synthetic(4, seed=2), tmp_path / "c", CFG, progress=False)
     assert digest(tmp_path / "c") == before  # nothing touched
+    (tmp_path / "c" / "notes.txt").write_text("the user's own file")
     run_pipeline(synthetic(4, seed=2), tmp_path / "c", CFG, progress=False, overwrite=True)
+    assert (tmp_path / "c" / "notes.txt").read_text() == "the user's own file"  # only our files go
+    (tmp_path / "c" / "notes.txt").unlink()
     run_pipeline(synthetic(4, seed=2), tmp_path / "fresh", CFG, progress=False)
     assert digest(tmp_path / "c") == digest(tmp_path / "fresh")
 
@@ -72,7 +75,7 @@ def test_d1_womd_other_input_file_is_refused_by_the_cli(tmp_path):
     assert manifest(out)["source_settings"]["input"].endswith("a.tfrecord")
     res = cli("womd", "--input", str(tmp_path / "b.tfrecord"), "--output", str(out), "--overwrite")
     assert res.returncode == 0, res.stderr
-    assert manifest(out)["failures"] == [] or all("b.tfrecord" in f["file"] for f in manifest(out)["failures"])
+    assert manifest(out)["source_settings"]["input"].endswith("b.tfrecord")
     assert json.loads((out / "shard_00000" / "report.json").read_text())["work_items"] == [
         f"{tmp_path / 'b.tfrecord'}#0"]
 

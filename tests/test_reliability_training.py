@@ -61,7 +61,7 @@ def test_d3_non_finite_loss_stops_training_naming_step_and_samples(tmp_path, cac
         train_tiny(tmp_path, *_on(poisoned, val_dir), "data.shuffle=false")
     assert f"{first.scenario_id}/{first.track_id} (#0)" in str(e.value)
     run = tmp_path / "run"
-    assert not list((run / "checkpoints").glob("best-*")) if (run / "checkpoints").exists() else True
+    assert not list((run / "checkpoints").glob("*.ckpt"))  # no checkpoint at all, NaN or not
     assert not (run / "metrics.json").exists()
 
 
@@ -103,10 +103,10 @@ def test_config_values_that_cannot_train_are_refused_naming_the_key(tmp_path, ov
     assert not (tmp_path / "data").exists()  # refused before any data was generated
 
 
-def test_d10_module_refuses_negative_weights_without_train_py():
+def test_d10_module_refuses_negative_weights_without_train_py(tmp_path):
     from unitraj_awta.module import ForecastModule
 
-    cfg = compose_train(__import__("pathlib").Path("/tmp/unused"), "loss.dense_weight=-2")
+    cfg = compose_train(tmp_path, "loss.dense_weight=-2")
     with pytest.raises(ConfigError, match="loss.dense_weight=-2"):
         ForecastModule.from_config(cfg)
 
@@ -128,9 +128,9 @@ def test_d8_empty_validation_cache_is_named(tmp_path, caches):
 def test_d8_and_d21_on_a_finished_run(tmp_path, caches):
     """One finished tiny run: evaluate.py on an empty cache is an error naming it (D8); resuming the
     finished run says there is nothing to train (D21)."""
-    import evaluate
     from hydra import compose, initialize_config_dir
 
+    import evaluate
     from tests.reliability_helpers import REPO
 
     train_dir, val_dir, empty = caches

@@ -4,7 +4,9 @@ batch's samples, before the optimizer turns every weight NaN (docs/failures.md).
 Without it one absurd value in a batch makes all weights NaN after one step, the run goes on to the
 end, writes NaN metrics and saves a "best" checkpoint of NaN weights. The checks cost one reduction
 and one host sync per step: the loss before backward, then one norm over all gradients (before
-clipping, which would hide nothing: a NaN norm clips to NaN).
+clipping, which would hide nothing: a NaN norm clips to NaN); under DDP the loss decision is reduced
+over the ranks (one more collective per step) so that all ranks stop together. Gradients are already
+identical on all ranks after backward's all-reduce.
 """
 
 from __future__ import annotations
@@ -51,8 +53,14 @@ class NonFiniteGuard(L.Callback):
 
     def on_before_backward(self, trainer: L.Trainer, pl_module: L.LightningModule, loss: torch.Tensor) -> None:
         value = loss.detach()
-        if not bool(torch.isfinite(value).all()):
-            self._fail(f"loss ({value.float().mean().item()})")
+        finite = bool(torch.isfinite(value).all())
+        strategy = getattr(trainer, "strategy", None)
+        if strategy is not None and getattr(trainer, "world_size", 1) > 1:
+            # every rank stops together (a rank left alone in backward's all-reduce would hang)
+            finite = bool(strategy.reduce_boolean_decision(finite, all=True))
+        if not finite:
+            local = value.float().mean().item()
+            self._fail(f"loss ({local})" if not math.isfinite(local) else "loss (on another rank)")
 
     def on_before_optimizer_step(self, trainer: L.Trainer, pl_module: L.LightningModule, optimizer) -> None:
         if not self.check_gradients:

@@ -1,7 +1,10 @@
-"""Cost of the training guards (docs/failures.md): `NonFiniteGuard`'s gradient check per optimizer step,
-against the model's forward + backward of one batch, on the same model and batch in the same run.
+"""Cost of the reliability checks (docs/failures.md), each against what it guards, in the same run:
 
-    python -m benchmarks.bench_guards [--model wayformer_tiny] [--batch 16] [--repeats 20]
+- `NonFiniteGuard`'s gradient check per optimizer step vs the model's forward + backward of one batch;
+- the TFRecord resynchronisation scan (`next_valid_record`) in MiB/s, over 16 MiB of real WOMD payload
+  bytes holding no record header (the worst case: it scans to the end).
+
+    python -m benchmarks.bench_reliability [--model wayformer_tiny] [--batch 16] [--repeats 20]
 """
 
 from __future__ import annotations
@@ -16,6 +19,7 @@ import torch
 from hydra import compose, initialize_config_dir
 from hydra.utils import instantiate
 
+from benchmarks.machine import cpu_name
 from unitraj_awta.guards import NonFiniteGuard
 
 REPO = Path(__file__).resolve().parents[1]
@@ -68,7 +72,23 @@ def main() -> None:
     med_fb, med_guard = fb[len(fb) // 2], guard_s[len(guard_s) // 2]
     print(json.dumps({"model": args.model, "batch": args.batch, "params": sum(p.numel() for p in model.parameters()),
                       "forward_backward_ms": 1000 * med_fb, "guard_ms": 1000 * med_guard,
-                      "guard_share": med_guard / med_fb}, indent=2))
+                      "guard_share": med_guard / med_fb, "resync_scan_mib_per_s": resync_scan_speed(),
+                      "machine": cpu_name(), "date": time.strftime("%Y-%m-%d")}, indent=2))
+
+
+def resync_scan_speed(mib: int = 16) -> float:
+    """MiB/s of `next_valid_record` over `mib` MiB of a real WOMD payload repeated (no record in it)."""
+    import tempfile
+
+    from data_prep.tfrecord import next_valid_record
+
+    raw = (Path("/work/shared/data/womd/motion_data_one_scenario.tfrecord")).read_bytes()[12:-4]
+    data = (raw * (mib * 2**20 // len(raw) + 1))[: mib * 2**20]
+    path = Path(tempfile.mkdtemp()) / "no_record.bin"
+    path.write_bytes(data)
+    t0 = time.perf_counter()
+    assert next_valid_record(path, 0) is None
+    return mib / (time.perf_counter() - t0)
 
 
 if __name__ == "__main__":
