@@ -13,6 +13,7 @@ Deterministic: scene `i` of seed `s` comes from `np.random.default_rng([s, i])` 
 from __future__ import annotations
 
 from collections.abc import Iterator
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -123,25 +124,34 @@ def _densify(path: np.ndarray, step: float = 0.25) -> tuple[np.ndarray, np.ndarr
     return np.stack([np.interp(grid, s, path[:, 0]), np.interp(grid, s, path[:, 1])], -1), grid
 
 
-def _speed_profile(rng: np.random.Generator, profile: str, v0: float) -> np.ndarray:
+NOMINAL_ACCEL = {"accelerate": 1.5, "brake": 2.5}  # centres of the drawn accelerations (m/s^2)
+
+
+def _draw_accel(rng: np.random.Generator, profile: str) -> float:
+    """The profile's acceleration magnitude (0 for constant speed): one draw around `NOMINAL_ACCEL`."""
+    if profile == "accelerate":
+        return float(np.clip(rng.normal(NOMINAL_ACCEL[profile], 0.1), 1.2, 1.8))
+    if profile == "brake":
+        return float(np.clip(rng.normal(NOMINAL_ACCEL[profile], 0.15), 2.0, 3.0))
+    return 0.0
+
+
+def _speed_profile(profile: str, v0: float, a: float) -> np.ndarray:
     """[NUM_FRAMES] speed; constant over the history for every profile."""
     t = (np.arange(NUM_FRAMES) - CURRENT) * DT
     v = np.full(NUM_FRAMES, v0)
     fut = t > 0
     # near-discrete profiles: the modes of the future are distinct, so MissRate@2m can be earned
     if profile == "accelerate":
-        a = float(np.clip(rng.normal(1.5, 0.1), 1.2, 1.8))
         v[fut] = np.minimum(v0 + a * t[fut], v0 + 7.0)
     elif profile == "brake":
-        a = float(np.clip(rng.normal(2.5, 0.15), 2.0, 3.0))
         v[fut] = np.maximum(v0 - a * t[fut], 0.0)
     return v
 
 
-def _drive(rng, path: np.ndarray, s_cur: float, profile: str, v0: float, lateral: float):
-    """Positions [F, 2], headings [F], velocities [F, 2] of an agent following `path`."""
+def _follow(path: np.ndarray, s_cur: float, v: np.ndarray, lateral: float):
+    """Noise-free positions [F, 2] and headings [F] of an agent at speeds `v` [F] along `path`."""
     dense, grid = _densify(path)
-    v = _speed_profile(rng, profile, v0)
     s = s_cur + np.concatenate([[0.0], np.cumsum(v[1:] * DT)]) - np.sum(v[1:CURRENT + 1] * DT)
     s = np.clip(s, 0.0, grid[-1])
     xy = np.stack([np.interp(s, grid, dense[:, 0]), np.interp(s, grid, dense[:, 1])], -1)
@@ -149,18 +159,69 @@ def _drive(rng, path: np.ndarray, s_cur: float, profile: str, v0: float, lateral
     tx, ty = np.interp(s, grid, tang[:, 0]), np.interp(s, grid, tang[:, 1])
     heading = np.arctan2(ty, tx)
     d = np.stack([np.cos(heading), np.sin(heading)], -1)
-    xy = xy + _left(d) * lateral + rng.normal(0.0, 0.03, xy.shape)
+    return xy + _left(d) * lateral, heading, d
+
+
+def _drive(rng, path: np.ndarray, s_cur: float, profile: str, v0: float, lateral: float):
+    """Positions [F, 2], headings [F], velocities [F, 2] of an agent following `path`."""
+    v = _speed_profile(profile, v0, _draw_accel(rng, profile))
+    xy, heading, d = _follow(path, s_cur, v, lateral)
+    xy = xy + rng.normal(0.0, 0.03, xy.shape)
     vel = d * v[:, None] + rng.normal(0.0, 0.05, xy.shape)
     return xy, heading, vel
+
+
+@dataclass
+class Futures:
+    """The possible futures of one generated agent: every branch x speed profile at the nominal
+    acceleration, without noise, from the agent's own history (same speed, lane offset, position).
+
+    Attributes:
+        xy: [J, NUM_FRAMES - CURRENT - 1, 2] world positions of the future frames.
+        prob: [J] the generator's probability of each (branch, profile); sums to 1.
+        branch: [J] branch rank (0 = straight, the likeliest); profile: [J] index into `SPEED_PROFILES`.
+    """
+
+    xy: np.ndarray
+    prob: np.ndarray
+    branch: np.ndarray
+    profile: np.ndarray
+
+
+def _alternatives(branches: list, s_cur: float, v0: float, lateral: float) -> tuple[list, list, list, list]:
+    """Local-frame future positions, probabilities, branch ranks and profiles of every alternative.
+    Draws nothing: the scene's random stream is the same whether the alternatives are made or not."""
+    probs = np.array(BRANCH_PROBS[:len(branches)])
+    probs = probs / probs.sum()
+    xy, prob, branch, profile = [], [], [], []
+    for rank, path in branches:
+        for j, name in enumerate(SPEED_PROFILES):
+            v = _speed_profile(name, v0, NOMINAL_ACCEL.get(name, 0.0))
+            xy.append(_follow(path, s_cur, v, lateral)[0][CURRENT + 1:])
+            prob.append(probs[rank] * SPEED_PROFILE_PROBS[j])
+            branch.append(rank)
+            profile.append(j)
+    return xy, prob, branch, profile
 
 
 def generate_scene(rng: np.random.Generator, index: int, dense: bool = False, seed: int = 0) -> Scene:
     """One synthetic scene. `dense=True` adds parked cars, pedestrians and extra map features up to a
     realistic size (~80 tracks, ~300 polylines), for benchmarks of the readers and the pipeline."""
+    return _generate(rng, index, dense, seed)[0]
+
+
+def scene_futures(seed: int, index: int, dense: bool = False) -> dict[str, Futures]:
+    """Track id -> `Futures` of every moving agent of scene `index` of `seed` (as `SyntheticSource` makes
+    it), regenerated from the seed: the reference forecasts (oracle, best single trajectory) of a cache."""
+    return _generate(np.random.default_rng([seed, index]), index, dense, seed)[1]
+
+
+def _generate(rng: np.random.Generator, index: int, dense: bool, seed: int) -> tuple[Scene, dict[str, Futures]]:
     kind = ("cross", "tee", "fork")[int(rng.choice(3, p=[0.5, 0.3, 0.2]))]
     junction = _Junction(rng, kind)
     F = NUM_FRAMES
     tracks = []  # (type, xy[F,2], heading[F], vel[F,2], valid[F], to_predict, mode_label)
+    alternatives = []  # (track index, _alternatives(...)) of the movers
 
     n_movers = int(rng.integers(2, 7))
     for m in range(n_movers):
@@ -176,7 +237,9 @@ def generate_scene(rng: np.random.Generator, index: int, dense: bool = False, se
         profile = SPEED_PROFILES[int(rng.choice(3, p=SPEED_PROFILE_PROBS))]
         dist_to_junction = rng.uniform(4.0, 30.0) + 18.0 * (m % 2)
         s_cur = ARM_LENGTH - dist_to_junction
-        xy, hd, vel = _drive(rng, path, s_cur, profile, v0, rng.normal(0.0, 0.15))
+        lateral = rng.normal(0.0, 0.15)
+        alternatives.append((len(tracks), _alternatives(branches, s_cur, v0, lateral)))
+        xy, hd, vel = _drive(rng, path, s_cur, profile, v0, lateral)
         valid = np.ones(F, bool)
         if m > 0 and rng.random() < 0.3:  # some context tracks start late or end early
             if rng.random() < 0.5:
@@ -273,7 +336,9 @@ def generate_scene(rng: np.random.Generator, index: int, dense: bool = False, se
     is_sdc[0] = True
     role = np.where(to_predict, TrackRole.SCORED, TrackRole.UNSCORED).astype(np.int8)
     role[0] = TrackRole.FOCAL
-    return Scene(
+    futures = {str(a): Futures(xy=np.stack(xy) @ R.T + shift, prob=np.array(prob), branch=np.array(branch),
+                               profile=np.array(profile)) for a, (xy, prob, branch, profile) in alternatives}
+    scene = Scene(
         scenario_id=f"synthetic-{seed}-{index:07d}", source="synthetic",
         timestamps=np.arange(F, dtype=np.float64) * DT, current_index=CURRENT,
         track_ids=np.array([str(a) for a in range(A)]), object_type=otypes, role=role, is_sdc=is_sdc,
@@ -282,6 +347,7 @@ def generate_scene(rng: np.random.Generator, index: int, dense: bool = False, se
         map_types=np.array(types, np.int8), map_ids=np.arange(len(types), dtype=np.int64),
         mode_label=np.array([t[6] for t in tracks], np.int64), meta={"junction": kind},
     ).validate()
+    return scene, futures
 
 
 class SyntheticSource(SceneSource):

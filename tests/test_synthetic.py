@@ -48,3 +48,29 @@ def test_same_history_many_futures():
     # branch frequencies are unbalanced, in the order of the generating probabilities
     assert freq[0] > freq[1] > freq[2] > 0 and freq[0] > 0.45
     assert abs(freq[0] - BRANCH_PROBS[0]) < 0.15
+
+
+def test_possible_futures_hold_the_drawn_one():
+    from data_prep.synthetic import SPEED_PROFILES, scene_futures
+
+    n_alts, spread = [], []
+    for i in range(25):
+        scene = generate_scene(np.random.default_rng([3, i]), i, seed=3)
+        futures = scene_futures(3, i)
+        movers = [str(a) for a in np.flatnonzero(scene.to_predict)]
+        assert sorted(futures) == sorted(movers)
+        for tid, fut in futures.items():
+            a = int(tid)
+            J = len(fut.prob)
+            assert fut.xy.shape == (J, 60, 2) and J % len(SPEED_PROFILES) == 0 and J >= 6
+            assert abs(fut.prob.sum() - 1.0) < 1e-9
+            valid = scene.valid[a, 21:]
+            err = np.linalg.norm(fut.xy - scene.positions[a, 21:, :2], axis=-1)  # [J, 60]
+            ade = (err * valid).sum(-1) / valid.sum()
+            # the drawn future is one of the alternatives of its branch, up to its acceleration draw and
+            # noise (an agent that stops before the junction has several branches alike)
+            assert ade[fut.branch == scene.mode_label[a]].min() < 2.5
+            spread.append(np.median(ade))  # the other alternatives are other futures
+            n_alts.append(J)
+    assert max(n_alts) == 12  # 4-way crossing: 4 branches x 3 profiles
+    assert np.median(spread) > 5.0

@@ -9,6 +9,7 @@ depth) are computed from the trainer's progress at every step, so a resumed run 
 from __future__ import annotations
 
 import csv
+import dataclasses
 import json
 import math
 import random
@@ -26,6 +27,7 @@ from omegaconf import DictConfig, OmegaConf
 from torch.utils.data import DistributedSampler, RandomSampler
 from torchmetrics import MeanMetric, Metric
 
+from unitraj_awta.auto_temperature import AutoTemperature
 from unitraj_awta.data.batch import Batch
 from unitraj_awta.losses.objective import effective_hypotheses
 from unitraj_awta.losses.schedules import Progress
@@ -100,7 +102,9 @@ class ForecastModule(L.LightningModule):
                                    "miss_threshold": miss_threshold, "breakdowns": breakdowns, "seed": seed,
                                    "data": data})
         self.model = instantiate(model)
-        self.loss_fn = instantiate(loss)
+        # loss.T0=auto / loss.cool_by: the measured T0 is state of this module (in its checkpoints)
+        loss_cfg, self.auto_temperature = AutoTemperature.split_config(loss)
+        self.loss_fn = instantiate(loss_cfg)
         self.evaluator = ForecastEvaluator(num_modes, miss_threshold, breakdowns)
         self.val_loss = MeanMetric()
         self.train_loss = MeanMetric()
@@ -155,8 +159,35 @@ class ForecastModule(L.LightningModule):
     def on_train_batch_start(self, batch: Batch, batch_idx: int) -> None:
         seed_all(derived_seed(self.hparams.seed, self.global_rank, self.current_epoch, batch_idx))
 
+    # ---------------------------------------------------------------- loss.T0=auto / loss.cool_by
+    def on_train_start(self) -> None:
+        if self.auto_temperature is not None:
+            steps = self.trainer.estimated_stepping_batches
+            max_steps = int(steps) if isinstance(steps, (int, float)) and math.isfinite(steps) else None
+            self.auto_temperature.start(self.loss_fn, dataclasses.replace(self.progress(), max_steps=max_steps))
+
+    def _observe_temperature(self, pred, batch: Batch) -> None:
+        """The first training batches measure T0 (loss.T0=auto); logs T0 / rho while they do."""
+        auto = self.auto_temperature
+        if auto is None:
+            return
+        ade = auto.observe(pred.trajs, batch, self.loss_fn,
+                           lambda t: self.trainer.strategy.reduce(t, reduce_op="sum"))
+        if ade is not None:
+            self.log("train/hypothesis_ade", ade, on_step=True, on_epoch=False, batch_size=batch.batch_size)
+        self._schedule.update(T0=self.loss_fn.T0, rho=self.loss_fn.rho)
+
+    def on_save_checkpoint(self, checkpoint: dict[str, Any]) -> None:
+        if self.auto_temperature is not None:
+            checkpoint["auto_temperature"] = self.auto_temperature.state_dict()
+
+    def on_load_checkpoint(self, checkpoint: dict[str, Any]) -> None:
+        if self.auto_temperature is not None and "auto_temperature" in checkpoint:
+            self.auto_temperature.load_state_dict(checkpoint["auto_temperature"], self.loss_fn)
+
     def training_step(self, batch: Batch, batch_idx: int) -> Tensor:
         pred = self.model(batch)
+        self._observe_temperature(pred, batch)
         loss, parts = self.loss_fn(pred, batch, self.progress(batch_idx))
         B = batch.batch_size
         self.log("train/loss", loss.detach(), on_step=True, on_epoch=True, prog_bar=True, batch_size=B)

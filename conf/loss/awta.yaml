@@ -4,8 +4,11 @@
 # Dataset/model values (e.g. Wayformer AV2 T0=12 rho=0.89) are set by experiment configs.
 _target_: unitraj_awta.losses.objective.MultiHypothesisLoss
 method: awta
-T0: 10.0              # metres of ADE
+T0: 10.0              # metres of ADE, or auto: the mean ADE of the hypotheses over the first T0_auto_batches
 rho: 0.834
+T0_auto_batches: 50   # T0=auto only: training batches averaged (T0 is their running mean meanwhile)
+cool_by: null         # fraction of the run (0, 1]: rho (exp) / linear_end (linear) such that T = T_end there
+T_end: 0.1            # cool_by only: the temperature reached at cool_by (metres)
 schedule: exp         # exp | linear
 schedule_unit: epoch  # epoch (completed epochs, the official code) | fractional_epoch | step
 T_min: 1.0e-8

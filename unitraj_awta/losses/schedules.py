@@ -30,12 +30,14 @@ class Progress:
         step: global optimizer step.
         epoch_fraction: fraction in [0, 1) of the current epoch done (used by ``unit="fractional_epoch"``).
         max_epochs: planned number of epochs; needed when EWTA / DAC stage lengths are left unset.
+        max_steps: planned number of optimizer steps; needed by `run_length` with ``unit="step"``.
     """
 
     epoch: int
     step: int
     epoch_fraction: float = 0.0
     max_epochs: int | None = None
+    max_steps: int | None = None
 
 
 def progress_time(progress: Progress, unit: str = "epoch") -> float:
@@ -78,6 +80,46 @@ def temperature(progress: Progress, *, T0: float, rho: float = 0.834, schedule: 
         return exponential_temperature(t, T0, rho, T_min)
     if schedule == "linear":
         return linear_temperature(t, T0, linear_end, T_min)
+    raise ValueError(f"unknown temperature schedule {schedule!r}; expected one of {SCHEDULES}")
+
+
+def run_length(progress: Progress, unit: str = "epoch") -> float:
+    """The planned length of the run in `unit`: ``max_epochs`` (epoch units) or ``max_steps`` (step)."""
+    if unit not in UNITS:
+        raise ValueError(f"unknown schedule unit {unit!r}; expected one of {UNITS}")
+    length = progress.max_steps if unit == "step" else progress.max_epochs
+    if length is None or length <= 0:
+        need = "max_steps (the trainer's estimated optimizer steps)" if unit == "step" else "max_epochs"
+        raise ValueError(f"the run's length in {unit!r} units is unknown: Progress.{need} is {length!r}")
+    return float(length)
+
+
+def cooling_rate(T0: float, T_end: float, t_end: float) -> float:
+    """The ``rho`` of the exponential schedule with ``T0 * rho**t_end == T_end`` (1.0 if T_end >= T0:
+    already cold enough, so no cooling)."""
+    if T0 <= 0 or T_end <= 0 or t_end <= 0:
+        raise ValueError(f"T0, T_end and t_end must be > 0, got T0={T0}, T_end={T_end}, t_end={t_end}")
+    return 1.0 if T_end >= T0 else (T_end / T0) ** (1.0 / t_end)
+
+
+def cooling_linear_end(T0: float, T_end: float, t_end: float) -> float:
+    """The ``linear_end`` of the linear schedule with ``T0 * (1 - t_end / linear_end) == T_end``
+    (infinite when T_end >= T0)."""
+    if T0 <= 0 or T_end <= 0 or t_end <= 0:
+        raise ValueError(f"T0, T_end and t_end must be > 0, got T0={T0}, T_end={T_end}, t_end={t_end}")
+    return math.inf if T_end >= T0 else t_end * T0 / (T0 - T_end)
+
+
+def cool_by_schedule(T0: float, T_end: float, cool_by: float, length: float, schedule: str = "exp") -> dict[str, float]:
+    """``{"rho": ...}`` (exp) or ``{"linear_end": ...}`` (linear) such that the temperature reaches `T_end` at
+    ``t = cool_by * length``: a run of any length ends cold at the same fraction of its training."""
+    if not 0 < cool_by <= 1:
+        raise ValueError(f"cool_by is a fraction of the run, in (0, 1]; got {cool_by}")
+    t_end = cool_by * length
+    if schedule == "exp":
+        return {"rho": cooling_rate(T0, T_end, t_end)}
+    if schedule == "linear":
+        return {"linear_end": cooling_linear_end(T0, T_end, t_end)}
     raise ValueError(f"unknown temperature schedule {schedule!r}; expected one of {SCHEDULES}")
 
 
