@@ -1,0 +1,10 @@
+# Adam at 1e-3, cosine-annealed over the run (one scheduler step per epoch), gradient-norm clip 5.
+optimizer:
+  _target_: torch.optim.AdamW
+  lr: 1.0e-3
+  weight_decay: 0.0
+scheduler:
+  _target_: torch.optim.lr_scheduler.CosineAnnealingLR
+  T_max: ${trainer.max_epochs}
+interval: epoch
+gradient_clip_val: 5.0
