@@ -36,20 +36,21 @@ lint: install
 bench: install
 	$(BIN)/python -m benchmarks.run_all
 
-# The WTA-family study (issue 7): ~3-11 CPU-minutes a run, 2 at a time; resumable (finished runs are
-# skipped, killed ones resume). `study-report` rebuilds docs/study from the finished runs.
+# The WTA-family study (issue 13 budget): 4,000 training / 600 validation scenes (426 optimizer steps of 32
+# per epoch), 30 epochs, seeds 0-2; aWTA with the official schedule (T0 10 m, rho 0.834 per epoch) and the
+# paper's rule (awta_auto: T0=auto, cool_by 0.66); resumable (finished runs are skipped, killed ones
+# resume), 2 runs at a time, one thread each. CPU cost at the speed of main a3ad1ba (2-core machine, 0.26 s
+# per step for Wayformer-tiny, 0.66 s for MTR-tiny, issue 13): ~1.0 CPU-hour a Wayformer-tiny run, ~2.5 an
+# MTR-tiny run, ~0.2 an mlp_reference run. `run` (3 models x 6 losses x 3 seeds) ~67 CPU-hours, the grid
+# ~24, the L2 ablation ~6, MTR-tiny 64 queries + NMS ~9: ~106 CPU-hours in all (~53 hours of wall time
+# on 2 cores); item 3's speed-up divides it. `study-report` rebuilds docs/study from the finished runs.
 STUDY := $(BIN)/python -m benchmarks.study_wta
 study: install
 	$(STUDY) run
 	$(STUDY) run --models wayformer_tiny --losses wta awta --set loss.regression=l2 --tag _l2
 	$(STUDY) grid --models wayformer_tiny
-	$(STUDY) grid --models wayformer_tiny --seeds 0 --linear
-	$(STUDY) grid --models wayformer_tiny --seeds 0 1 --T0s 2 --rhos 0.6
-	$(STUDY) run --models mtr_tiny_nms --losses wta --seeds 0 --set loss.assign=anchor --tag _anchor
-	$(STUDY) run --models mtr_tiny --losses wta --seeds 0 --set model.mlp_norm=layer model.polyline_norm=layer --tag _ln
-	$(STUDY) run --models mtr_tiny --set model.query_init=random --tag _randq
-	$(STUDY) run --models wayformer_tiny --losses wta --seeds 0 --epochs 30 --tag _e30
-	$(STUDY) run --models wayformer_tiny --losses awta --seeds 0 --epochs 30 --T0 10 --rho 0.834 --tag _e30_T10_rho0.834
+	$(STUDY) run --models mtr_tiny_nms --losses wta --set loss.assign=anchor --tag _anchor
+	$(BIN)/python -m benchmarks.free_hypotheses
 	$(STUDY) report
 
 study-report: install

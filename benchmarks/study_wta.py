@@ -1,17 +1,26 @@
 """The WTA-family study on synthetic multimodal scenes (issue 7, part 1), resumable run by run.
 
-    python -m benchmarks.study_wta run    [--models wayformer_tiny mtr_tiny] [--losses wta rwta ewta dac awta]
-                                          [--seeds 0 1 2] [--epochs 10] [--parallel 2]
+    python -m benchmarks.study_wta run    [--models wayformer_tiny mtr_tiny mlp_reference]
+                                          [--losses wta rwta ewta dac awta awta_auto]
+                                          [--seeds 0 1 2] [--epochs 30] [--parallel 2]
     python -m benchmarks.study_wta report [--out docs/study]
 
 `run` launches one `train.py -m` job per (model, loss, seed) that has no `metrics.json` yet (a Hydra
 multirun of one job each, so each run is its own process and its own folder under
 `benchmarks/results/study/`; a killed run restarts from its `last.ckpt`). All runs share one synthetic
-split (seed 0) and one budget (epochs, batch size). `report` evaluates every finished run's last
+split (seed 0; 4,000 training scenes = about 13.6k samples, 426 optimizer steps of 32 per epoch) and
+one budget (epochs, batch size). aWTA runs twice: ``awta`` with the official schedule (T0 = 10 m,
+rho = 0.834 per epoch: T = 0.05 m at the last of 30 epochs) and ``awta_auto`` with the paper's rule
+(T0 = the hypotheses' mean ADE over the first batches, rho such that T = 0.1 m at 2/3 of training).
+``mlp_reference`` (a plain MLP, `unitraj_awta/models/mlp_reference.py`) trains on mean L2. `report` evaluates every finished run's last
 checkpoint on the validation split and writes the table (mean ± std over seeds), per-branch miss rates,
 learning curves with the temperature, and WTA-vs-aWTA plots of the same scenes.
 
 Definitions used in the table:
+- reference rows (`benchmarks/references.py`): the oracle (the 6 nearest of the generator's own possible
+  futures of each sample), the best single trajectory (the possible future with the least expected
+  FDE under the generator's probabilities) and constant velocity; ``gain`` = a run's fraction of the
+  attainable gain, (CV - minFDE6) / (CV - oracle).
 - effective hypotheses: exp(entropy) of the histogram of which of the 6 kept modes is closest to the
   ground truth (by FDE) over the validation set; 6 = every mode wins equally often, 1 = one mode wins all.
 - branch covered: some hypothesis ends within 5 m of the true endpoint (looser than MR@2m, which also
@@ -36,6 +45,11 @@ ROOT = Path(__file__).resolve().parents[1]
 RESULTS = ROOT / "benchmarks" / "results" / "study"
 DATA = ROOT / "data" / "study"
 COVER_RADIUS = 5.0
+#: study losses that are a loss config plus overrides (run folders are named by the key)
+LOSS_VARIANTS = {"awta_auto": ("awta", ("loss.T0=auto", "loss.T0_auto_batches=50", "loss.cool_by=0.66",
+                                        "loss.T_end=0.1"))}
+#: overrides a model always trains with in the study
+MODEL_SETTINGS = {"mlp_reference": ("loss.regression=l2",)}
 
 
 def run_dir(model: str, loss: str, seed: int, tag: str = "") -> Path:
@@ -79,7 +93,8 @@ def intention_points(args: argparse.Namespace) -> Path:
 
 
 def model_overrides(model: str, args: argparse.Namespace) -> list[str]:
-    return [f"model.intention_points={intention_points(args)}"] if model.startswith("mtr") else []
+    fixed = list(MODEL_SETTINGS.get(model, ()))
+    return fixed + ([f"model.intention_points={intention_points(args)}"] if model.startswith("mtr") else [])
 
 
 def finished(path: Path, epochs: int) -> bool:
@@ -110,8 +125,10 @@ def launch(model: str, loss: str, seed: int, args: argparse.Namespace, extra: tu
         return f"{out.name}: done", 0
     last = out / "checkpoints" / "last.ckpt"
     resume = [f"ckpt_path={last}"] if last.is_file() else []
-    sched = schedule_overrides(args) if loss == "awta" and not any(e.startswith("loss.T0") for e in extra) else []
-    cmd = [sys.executable, "train.py", "-m", f"model={model}", f"loss={loss}", f"seed={seed}",
+    base, variant = LOSS_VARIANTS.get(loss, (loss, ()))
+    extra = (*variant, *extra)
+    sched = schedule_overrides(args) if base == "awta" and not any(e.startswith("loss.T0") for e in extra) else []
+    cmd = [sys.executable, "train.py", "-m", f"model={model}", f"loss={base}", f"seed={seed}",
            *study_overrides(args), *model_args, *sched, *args.set, *extra, *resume,
            f"hydra.sweep.dir={out.parent}", f"hydra.sweep.subdir={out.name}"]
     env = dict(os.environ, WANDB_MODE="disabled", OMP_NUM_THREADS="1", MKL_NUM_THREADS="1")
@@ -235,10 +252,17 @@ def run_settings(path: Path) -> dict:
 
     cfg = OmegaConf.load(path / "resolved_config.yaml")
     loss = cfg.loss
-    return {"method": loss.method, "T0": float(loss.get("T0", math.nan)), "rho": float(loss.get("rho", math.nan)),
+    T0, rho = loss.get("T0", math.nan), float(loss.get("rho", math.nan))
+    measured = isinstance(T0, str) or loss.get("cool_by") is not None
+    if measured:  # T0=auto / cool_by: the values the run used, from its history (logged every epoch)
+        from unitraj_awta.module import read_history
+
+        last = (read_history(path / "history.csv") or [{}])[-1]
+        T0, rho = last.get("T0", math.nan), last.get("rho", math.nan)
+    return {"method": loss.method, "T0": float(T0), "rho": float(rho), "measured": measured,
             "schedule": str(loss.get("schedule", "-")), "regression": str(loss.get("regression", "nll")),
             "assign": str(loss.get("assign", "ade")), "queries": cfg.model.get("num_queries"),
-            "epochs": int(cfg.trainer.max_epochs)}
+            "epochs": int(cfg.trainer.max_epochs), "val_dir": str(cfg.data.val_dir)}
 
 
 def is_grid(loss: str) -> bool:
@@ -256,6 +280,55 @@ def _table(table: dict, cols: list[str], keys: list[tuple[str, str]], epochs: di
     return lines
 
 
+def reference_rows(val_dir: str) -> dict[str, dict[str, float]]:
+    """The reference rows of a synthetic validation split (oracle, best single, constant velocity),
+    cached beside the split as JSON."""
+    from benchmarks import references
+
+    cache = Path(val_dir) / "references.json"
+    if cache.is_file() and cache.stat().st_mtime >= (Path(val_dir) / "manifest.json").stat().st_mtime:
+        return json.loads(cache.read_text())
+    rows = references.summary(references.reference_forecasts(val_dir))
+    tmp = cache.with_suffix(".json.tmp")
+    tmp.write_text(json.dumps(rows, indent=2) + "\n")
+    tmp.replace(cache)
+    return rows
+
+
+def _reference_lines(refs: dict[str, dict[str, float]] | None, cols: list[str], lead: int = 4) -> list[str]:
+    """Table rows of the references: "reference", the name, `lead` - 2 dashes, then `cols` ('-' where a
+    reference has no such value; ``gain`` from the references themselves)."""
+    from benchmarks.references import attainable_gain
+
+    if not refs:
+        return []
+    cv, oracle = refs["constant_velocity"]["minFDE6"], refs["oracle"]["minFDE6"]
+    lines = []
+    for name, row in refs.items():
+        row = {**row, "gain": attainable_gain(row["minFDE6"], cv, oracle)}
+        cells = [f"{row[c]:.{3 if c == 'MR' else 2}f}" if c in row else "-" for c in cols]
+        lines.append("| " + " | ".join(["reference", name] + ["-"] * (lead - 2) + cells) + " |")
+    return lines
+
+
+def ratio_table(table: dict, keys: list[tuple[str, str]]) -> str:
+    """aWTA / WTA per model: the ratio of minFDE6 (and MR) paired by seed, mean ± std over the seeds."""
+    lines = ["| model | aWTA run | seeds paired | minFDE6 aWTA / WTA | MR aWTA / WTA | aWTA better in |",
+             "|---|---|---|---|---|---|"]
+    for model, loss in keys:
+        if not loss.startswith("awta") or (model, "wta") not in table:
+            continue
+        wta = {r["seed"]: r for r in table[(model, "wta")]}
+        pairs = [(r, wta[r["seed"]]) for r in table[(model, loss)] if r["seed"] in wta]
+        if not pairs:
+            continue
+        fde = [a["minFDE6"] / w["minFDE6"] for a, w in pairs]
+        mr = [a["MR"] / w["MR"] if w["MR"] > 0 else math.nan for a, w in pairs]
+        lines.append(f"| {model} | {loss} | {len(pairs)} | {_fmt(fde, 3)} | {_fmt(mr, 3)} | "
+                     f"{sum(f < 1 for f in fde)} of {len(pairs)} seeds |")
+    return "\n".join(lines)
+
+
 def _histories(evals: dict, model: str, loss: str) -> list[list[dict]]:
     from unitraj_awta.module import read_history
 
@@ -269,6 +342,7 @@ def cmd_report(args: argparse.Namespace) -> int:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    from benchmarks.references import attainable_gain
     from unitraj_awta.module import read_history
 
     out = Path(args.out)
@@ -287,12 +361,22 @@ def cmd_report(args: argparse.Namespace) -> int:
         row = summarise(ev)
         hist = read_history(p / "history.csv")
         row["train_epoch_s"] = epoch_seconds(hist)
+        row["seed"] = int(seed[1:])
+        st = run_settings(p)
+        refs = reference_rows(st["val_dir"])
+        row["gain"] = attainable_gain(row["minFDE6"], refs["constant_velocity"]["minFDE6"], refs["oracle"]["minFDE6"])
         table.setdefault((model, loss), []).append(row)
-        settings[(model, loss)] = run_settings(p)
-    cols = ["minADE6", "minFDE6", "MR", "brier_minFDE6", "eff_hyp", "covered",
+        settings[(model, loss)] = st
+    cols = ["minADE6", "minFDE6", "MR", "brier_minFDE6", "gain", "eff_hyp", "covered",
             "MR_branch0", "MR_branch1", "MR_branch2", "MR_branch3"]
     main_keys = sorted(k for k in table if not is_grid(k[1]) and not k[0].endswith("_nms"))
     lines = _table(table, cols, main_keys, {k: settings[k]["epochs"] for k in main_keys})
+    val_dirs = sorted({settings[k]["val_dir"] for k in main_keys})
+    for val_dir in val_dirs:
+        lines += _reference_lines(reference_rows(val_dir), cols)
+    main_refs = reference_rows(val_dirs[0]) if val_dirs else None
+    if len(val_dirs) > 1:
+        lines.append(f"(runs on {len(val_dirs)} validation splits; reference rows of each: {', '.join(val_dirs)})")
     n_branch = {b: table[main_keys[0]][0][f"n_branch{b}"] for b in range(4)} if main_keys else {}
     lines += ["", "Validation samples per branch (0 straight … 3 U-turn): " +
               ", ".join(f"{b}: {int(n)}" for b, n in n_branch.items())]
@@ -300,14 +384,18 @@ def cmd_report(args: argparse.Namespace) -> int:
         cv = evals[next(k for k in evals if k[:2] == main_keys[0])]["cv_fde"]
         lines.append(f"Constant-velocity reference (one hypothesis, Kalman filter on the history): FDE {cv.mean():.2f} m, "
                      f"MR@2m {(cv > 2.0).mean():.3f}.")
+    lines += ["", "gain: the fraction of the attainable gain, (CV - minFDE6) / (CV - oracle), with the reference "
+              "rows of the run's validation split (`benchmarks/references.py`)."]
+    ratios = ratio_table(table, main_keys)
+    lines += ["", "aWTA against WTA, paired by seed (< 1: aWTA better):", "", ratios]
     text = "\n".join(lines)
     (out / "table.md").write_text(text + "\n")
     (out / "table.json").write_text(json.dumps(
         {f"{m}/{lo}": {"settings": settings[(m, lo)], "runs": rows} for (m, lo), rows in table.items()}, indent=2))
     print(text)
 
-    sens = _sensitivity(plt, table, settings, evals, out)
-    few = _fewer_hypotheses(table, settings, out)
+    sens = _sensitivity(plt, table, settings, evals, out, main_refs)
+    few = _fewer_hypotheses(table, settings, out, main_refs)
     _learning_curves(plt, evals, main_keys, out)
     for model in sorted({m for m, _ in main_keys}):
         pair = [(lo, evals.get((model, lo, "s0"))) for lo in ("wta", "awta")]
@@ -316,7 +404,8 @@ def cmd_report(args: argparse.Namespace) -> int:
         _scene_grid(plt, pair, model, out / f"wta_vs_awta_{model}.png")
     print(sens + "\n\n" + few)
     if args.benchmarks:
-        fill_blocks(Path(args.benchmarks), {"table": text, "sensitivity": sens, "fewer_hypotheses": few})
+        fill_blocks(Path(args.benchmarks), {"table": text, "sensitivity": sens, "fewer_hypotheses": few,
+                                            "ratios": ratios})
     grid_figures = "sensitivity.png, awta_phase.png, " if (out / "awta_phase.png").is_file() else ""
     print(f"wrote {out}/table.md, table.json, sensitivity.md, {grid_figures}"
           "fewer_hypotheses.md, learning_curves.png, wta_vs_awta_*.png")
@@ -339,10 +428,11 @@ def fill_blocks(path: Path, blocks: dict[str, str]) -> None:
     tmp.replace(path)
 
 
-def _sensitivity(plt, table, settings, evals, out: Path) -> str:
+def _sensitivity(plt, table, settings, evals, out: Path, refs: dict | None = None) -> str:
     """aWTA over T0 x rho (exp) and the linear schedule, Gaussian-NLL regression, per model: a table,
     a heatmap of minFDE6, and the phase-transition plot (val minFDE6 against the temperature)."""
-    keys = sorted((k for k, st in settings.items() if st["method"] == "awta" and st["regression"] == "nll"),
+    keys = sorted((k for k, st in settings.items()
+                   if st["method"] == "awta" and st["regression"] == "nll" and not st["measured"]),
                   key=lambda k: (k[0], settings[k]["schedule"], settings[k]["T0"], settings[k]["rho"]))
     lines = ["| model | run | schedule | T0 (m of ADE) | rho | epochs | T at the last epoch (m) | seeds | minFDE6 | MR | "
              "eff_hyp |", "|---|---|---|---|---|---|---|---|---|---|---|"]
@@ -360,6 +450,7 @@ def _sensitivity(plt, table, settings, evals, out: Path) -> str:
                          f"{_fmt([r['minFDE6'] for r in table[(model, 'wta')]])} | "
                          f"{_fmt([r['MR'] for r in table[(model, 'wta')]], 3)} | "
                          f"{_fmt([r['eff_hyp'] for r in table[(model, 'wta')]])} |")
+    lines += _reference_lines(refs, ["minFDE6", "MR", "eff_hyp"], lead=8)
     text = "\n".join(lines)
     (out / "sensitivity.md").write_text(text + "\n")
 
@@ -424,7 +515,7 @@ def _sensitivity(plt, table, settings, evals, out: Path) -> str:
     return text
 
 
-def _fewer_hypotheses(table, settings, out: Path) -> str:
+def _fewer_hypotheses(table, settings, out: Path, refs: dict | None = None) -> str:
     """MTR with 6 queries + aWTA against 64 queries + WTA + NMS (paper Table IV analogue)."""
     keys = [k for k in sorted(table) if k[0].startswith("mtr") and
             (settings[k]["method"] == "awta" and not is_grid(k[1]) and settings[k]["regression"] == "nll"
@@ -436,6 +527,7 @@ def _fewer_hypotheses(table, settings, out: Path) -> str:
         lines.append(f"| {k[0]} | {k[1]} | {st['queries']} | {len(rows)} | " +
                      " | ".join(_fmt([r[c] for r in rows], 3 if c == "MR" else 2)
                                 for c in ("minADE6", "minFDE6", "MR", "brier_minFDE6", "train_epoch_s")) + " |")
+    lines += _reference_lines(refs, ["minADE6", "minFDE6", "MR", "brier_minFDE6", "train_epoch_s"])
     text = "\n".join(lines)
     (out / "fewer_hypotheses.md").write_text(text + "\n")
     return text
@@ -510,21 +602,22 @@ def main(argv: list[str] | None = None) -> int:
     r = sub.add_parser("run", help="the table: models x losses x seeds")
     g = sub.add_parser("grid", help="aWTA sensitivity: T0 x rho (+ linear schedule)")
     for p in (r, g):
-        p.add_argument("--models", nargs="+", default=["wayformer_tiny", "mtr_tiny"])
+        p.add_argument("--models", nargs="+", default=["wayformer_tiny", "mtr_tiny", "mlp_reference"])
         p.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2])
-        p.add_argument("--epochs", type=int, default=10)
-        p.add_argument("--train-scenes", type=int, default=500)
-        p.add_argument("--val-scenes", type=int, default=120)
-        # T0 is in metres of ADE. A 10-epoch budget needs a faster anneal than the paper's 150 epochs.
+        p.add_argument("--epochs", type=int, default=30)
+        # >= 4,000 scenes: >= 400 optimizer steps of 32 per epoch, the schedule's unit
+        p.add_argument("--train-scenes", type=int, default=4000)
+        p.add_argument("--val-scenes", type=int, default=600)
+        # T0 in metres of ADE; the official schedule: T0 10, rho 0.834 per epoch (T = 0.05 m at epoch 30)
         p.add_argument("--T0", type=float, default=10.0, help="aWTA T0 (metres of ADE)")
-        p.add_argument("--rho", type=float, default=0.65)
+        p.add_argument("--rho", type=float, default=0.834)
         p.add_argument("--schedule", choices=["exp", "linear"], default="exp", help="aWTA temperature schedule")
         p.add_argument("--set", nargs="*", default=[], help="extra Hydra overrides for every run (with --tag)")
         p.add_argument("--tag", default="", help="suffix of the loss name in the run folders")
         p.add_argument("--parallel", type=int, default=2, help="runs at once (one thread each)")
-    r.add_argument("--losses", nargs="+", default=["wta", "rwta", "ewta", "dac", "awta"])
-    g.add_argument("--T0s", nargs="+", type=float, default=[0.5, 2.0, 10.0])
-    g.add_argument("--rhos", nargs="+", type=float, default=[0.5, 0.65, 0.8])
+    r.add_argument("--losses", nargs="+", default=["wta", "rwta", "ewta", "dac", "awta", *LOSS_VARIANTS])
+    g.add_argument("--T0s", nargs="+", type=float, default=[2.0, 10.0, 30.0])
+    g.add_argument("--rhos", nargs="+", type=float, default=[0.7, 0.834, 0.9])
     g.add_argument("--linear", action="store_true", help="also the linear schedule from each T0")
     rep = sub.add_parser("report")
     rep.add_argument("--out", default=str(ROOT / "docs" / "study"))

@@ -108,3 +108,33 @@ def test_epoch_seconds_is_the_median_of_the_logged_epochs():
             {"epoch": 4.0}]
     assert study_wta.epoch_seconds(hist) == 31.0  # one epoch slowed by another job does not move it
     assert math.isnan(study_wta.epoch_seconds([{"epoch": 0.0}]))
+
+
+def test_awta_auto_runs_awta_with_the_papers_rule(monkeypatch, tmp_path):
+    cmds = []
+    monkeypatch.setattr(study_wta, "RESULTS", tmp_path)
+    monkeypatch.setattr(study_wta.subprocess, "call", lambda cmd, **kw: cmds.append(cmd) or 0)
+    args = SimpleNamespace(**_args().__dict__, parallel=1, tag="", set=[], schedule="exp",
+                           train_scenes=5, val_scenes=2)
+    study_wta.launch("wayformer_tiny", "awta_auto", 0, args)
+    study_wta.launch("mlp_reference", "wta", 0, args, model_args=study_wta.model_overrides("mlp_reference", args))
+    auto, mlp = cmds
+    assert "loss=awta" in auto and "loss.T0=auto" in auto and "loss.cool_by=0.66" in auto
+    assert "loss.T0=10.0" not in auto  # the fixed schedule is not added on top
+    assert "hydra.sweep.subdir=wayformer_tiny__awta_auto__s0" in auto
+    assert "loss.regression=l2" in mlp and "model=mlp_reference" in mlp
+
+
+def test_ratio_table_pairs_seeds_and_reference_rows_have_the_gain():
+    table = {("m", "wta"): [{"seed": 0, "minFDE6": 10.0, "MR": 0.5}, {"seed": 1, "minFDE6": 8.0, "MR": 0.4}],
+             ("m", "awta"): [{"seed": 1, "minFDE6": 4.0, "MR": 0.2}, {"seed": 0, "minFDE6": 12.0, "MR": 0.5},
+                             {"seed": 2, "minFDE6": 1.0, "MR": 0.0}]}
+    text = study_wta.ratio_table(table, [("m", "awta"), ("m", "wta")])
+    row = text.splitlines()[-1]
+    # seed 0: 12 / 10, seed 1: 4 / 8 (seed 2 has no WTA run): mean 0.85, std 0.495
+    assert "| m | awta | 2 | 0.850 ± 0.495 |" in row and "1 of 2 seeds" in row
+    refs = {"oracle": {"minFDE6": 1.0, "MR": 0.03}, "best_single": {"minFDE6": 13.0, "MR": 0.5},
+            "constant_velocity": {"minFDE6": 25.0, "MR": 0.9}}
+    lines = study_wta._reference_lines(refs, ["minFDE6", "MR", "gain", "eff_hyp"])
+    assert lines[1] == "| reference | best_single | - | - | 13.00 | 0.500 | 0.50 | - |"
+    assert lines[0].endswith("| 1.00 | 0.030 | 1.00 | - |") and lines[2].endswith("| 0.00 | - |")
