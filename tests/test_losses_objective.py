@@ -366,8 +366,12 @@ def test_schedule_needs_progress_and_stage_length():
 
 @pytest.mark.parametrize("name", ["wta", "awta", "rwta", "ewta", "dac"])
 def test_configs_instantiate_with_spec_defaults(name):
-    fn = instantiate(OmegaConf.load(f"conf/loss/{name}.yaml"))
-    assert isinstance(fn, MultiHypothesisLoss) and fn.method == name
+    from unitraj_awta.auto_temperature import AutoTemperature
+
+    # as ForecastModule builds it: the T0=auto / cool_by keys are the module's, not the loss's
+    cfg, auto = AutoTemperature.split_config(OmegaConf.to_container(OmegaConf.load(f"conf/loss/{name}.yaml")))
+    fn = instantiate(cfg)
+    assert isinstance(fn, MultiHypothesisLoss) and fn.method == name and auto is None
     assert (fn.assign, fn.use_last, fn.regression, fn.cls_reduction) == ("ade", True, "nll", "mean")
     assert (fn.reg_weight, fn.vel_weight, fn.cls_weight) == (1.0, 0.5, 1.0)
     if name == "awta":
