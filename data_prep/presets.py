@@ -9,8 +9,8 @@ from unitraj_awta.data.samples import SampleConfig
 
 # UniTraj's sizes (SPEC §8); the window and map range are shared.
 PRESETS: dict[str, dict] = {
-    "wayformer": {"max_agents": 32, "max_polylines": 384, "max_points": 30},
-    "mtr": {"max_agents": 64, "max_polylines": 768, "max_points": 20},
+    "wayformer": {"max_agents": 32, "max_polylines": 384, "max_points": 30, "map_selection": "box"},
+    "mtr": {"max_agents": 64, "max_polylines": 768, "max_points": 20, "map_selection": "split"},
 }
 
 

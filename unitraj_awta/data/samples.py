@@ -15,7 +15,18 @@ from dataclasses import asdict, dataclass, field
 import numpy as np
 
 from unitraj_awta.data.labels import classify_trajectory, kalman_difficulty
+from unitraj_awta.data.map_selection import (  # noqa: F401  (re-exported for the cache and tests)
+    MAP_SELECTIONS,
+    MapSegments,
+    build_map_segments,
+    gather_segments,
+    map_to_agent_frame,
+    resample_polylines,
+    select_maps,
+)
 from unitraj_awta.scene import ObjectType, Scene
+
+AGENT_FILTERS = ("unitraj", "window")
 
 #: agent_states channels
 AGENT_STATE_CHANNELS = ("x", "y", "z", "length", "width", "height", "heading", "vx", "vy")
@@ -36,9 +47,22 @@ class SampleConfig:
     map_range: float = 100.0
     center_offset: tuple[float, float] = (30.0, 0.0)
     object_types: tuple[str, ...] = ("VEHICLE",)
-    #: selection filter used when a scene has no to-predict list
+    #: selection filter used when a scene has no to-predict list: "unitraj" reads whole-scene values
+    #: (valid frames / scene frames, path length over all valid frames), "window" the past + future window
+    agent_filter: str = "unitraj"
     min_valid_ratio: float = 0.5
     min_vehicle_motion: float = 2.0
+    #: map rule (`map_selection.py`): "box" UniTraj's Wayformer, "split" UniTraj's MTR, "resample" ours
+    map_selection: str = "box"
+    #: "split": a gap longer than this between consecutive points starts a new polyline
+    break_distance: float = 1.0
+
+    def __post_init__(self) -> None:
+        if self.agent_filter not in AGENT_FILTERS:
+            raise ValueError(f"sample config key 'agent_filter': {self.agent_filter!r} is not one of {AGENT_FILTERS}")
+        if self.map_selection not in MAP_SELECTIONS:
+            raise ValueError(f"sample config key 'map_selection': {self.map_selection!r} is not one of "
+                             f"{MAP_SELECTIONS}")
 
     def to_dict(self) -> dict:
         d = asdict(self)
@@ -112,128 +136,6 @@ class BuildReport:
 
 
 # --------------------------------------------------------------------------------------------------
-# map: resample every polyline once per scene, split into segments
-
-
-@dataclass
-class MapSegments:
-    """Map segments of a scene, shared by all its samples (the cache stores them once per scene).
-
-    points: [Q, 3] float32, x, y relative to `center` and absolute z (float32 keeps mm precision);
-    offsets: [G + 1] int64; types: [G] int8; center: [2] float64 world x, y.
-    """
-
-    points: np.ndarray
-    offsets: np.ndarray
-    types: np.ndarray
-    center: np.ndarray
-    #: [G, 2] float64 bounding-circle centres (relative to `center`) and [G] radii, for a cheap
-    #: per-sample pre-selection before the exact distances
-    seg_centers: np.ndarray | None = None
-    seg_radii: np.ndarray | None = None
-
-    def __post_init__(self) -> None:
-        if self.seg_centers is None:
-            G = self.types.shape[0]
-            xy = self.points[:, :2].astype(np.float64)
-            if G:
-                counts = np.diff(self.offsets)
-                mid = np.add.reduceat(xy, self.offsets[:-1], axis=0) / counts[:, None]
-                d = np.linalg.norm(xy - np.repeat(mid, counts, axis=0), axis=1)
-                rad = np.maximum.reduceat(d, self.offsets[:-1])
-            else:
-                mid, rad = np.zeros((0, 2)), np.zeros(0)
-            self.seg_centers, self.seg_radii = mid, rad
-
-
-def map_to_agent_frame(points: np.ndarray, center: np.ndarray, origin: np.ndarray, origin_z: float
-                       ) -> np.ndarray:
-    """Scene-map points [Q, 3] (relative to `center`) -> [Q, 3] float32 in the agent frame.
-
-    The one place this transform is computed, so the cache can store a scene's map once and rebuild
-    every sample's map bit-identically at load time.
-    """
-    c, s = np.cos(origin[2]), np.sin(origin[2])
-    dx = points[:, 0].astype(np.float64) + (center[0] - origin[0])
-    dy = points[:, 1].astype(np.float64) + (center[1] - origin[1])
-    out = np.empty(points.shape, np.float32)
-    out[:, 0] = c * dx + s * dy
-    out[:, 1] = -s * dx + c * dy
-    out[:, 2] = points[:, 2].astype(np.float64) - origin_z
-    return out
-
-
-def gather_segments(offsets: np.ndarray, index: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Point indices of the segments `index` (in that order) and their new offsets [len(index) + 1]."""
-    counts = (offsets[1:] - offsets[:-1])[index]
-    new_offsets = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
-    starts = np.repeat(offsets[:-1][index] - new_offsets[:-1], counts)
-    return starts + np.arange(new_offsets[-1]), new_offsets
-
-
-def resample_polylines(points: np.ndarray, offsets: np.ndarray, spacing: float
-                       ) -> tuple[np.ndarray, np.ndarray]:
-    """Resample each polyline at `spacing` metres along its arc (endpoints kept), vectorised.
-
-    points: [P, 3], offsets: [L + 1]. Returns (new_points [Q, 3], new_offsets [L + 1]).
-    Single-point polylines (stop signs) stay one point; z is interpolated, not dropped.
-    """
-    L = offsets.shape[0] - 1
-    if L == 0 or points.shape[0] == 0:
-        return np.zeros((0, 3), np.float32), np.zeros(L + 1, np.int64)
-    pts = points.astype(np.float64)
-    counts = np.diff(offsets)
-    poly_of_point = np.repeat(np.arange(L), counts)
-    step = np.linalg.norm(np.diff(pts, axis=0), axis=1)
-    same = poly_of_point[1:] == poly_of_point[:-1]
-    # links between polylines get a length that no query lands inside
-    link = np.where(same, step, spacing * 4.0 + 1.0)
-    gs = np.concatenate([[0.0], np.cumsum(link)])
-    start = gs[offsets[:-1]]
-    length = np.where(counts > 0, gs[np.maximum(offsets[1:] - 1, 0)] - start, 0.0)
-    n_regular = np.floor(length / spacing + 1e-9).astype(np.int64) + 1
-    has_tail = (length - (n_regular - 1) * spacing) > 1e-6
-    n_out = np.where(counts > 0, n_regular + has_tail, 0)
-    new_offsets = np.concatenate([[0], np.cumsum(n_out)]).astype(np.int64)
-    poly_of_q = np.repeat(np.arange(L), n_out)
-    k = np.arange(new_offsets[-1]) - new_offsets[poly_of_q]
-    s_local = np.minimum(k * spacing, length[poly_of_q])
-    q = start[poly_of_q] + s_local
-    j = np.clip(np.searchsorted(gs, q, side="right") - 1, 0, max(pts.shape[0] - 2, 0))
-    if pts.shape[0] == 1:
-        return pts.astype(np.float32).repeat(new_offsets[-1], 0), new_offsets
-    # never interpolate across into the next polyline
-    last_idx = offsets[1:][poly_of_q] - 1
-    j = np.minimum(j, np.maximum(last_idx - 1, offsets[:-1][poly_of_q]))
-    single = counts[poly_of_q] == 1
-    denom = np.maximum(gs[j + 1] - gs[j], 1e-9)
-    t = np.clip((q - gs[j]) / denom, 0.0, 1.0)[:, None]
-    out = pts[j] * (1 - t) + pts[np.minimum(j + 1, pts.shape[0] - 1)] * t
-    out[single] = pts[offsets[:-1][poly_of_q[single]]]
-    return out.astype(np.float32), new_offsets
-
-
-def build_map_segments(scene: Scene, cfg: SampleConfig) -> MapSegments:
-    """Resample the scene's polylines and cut them into segments of at most `cfg.max_points` points."""
-    pts, offs = resample_polylines(scene.map_points, scene.map_offsets, cfg.point_spacing)
-    counts = np.diff(offs)
-    n_seg = -(-counts // cfg.max_points)  # ceil
-    seg_poly = np.repeat(np.arange(counts.shape[0]), n_seg)
-    seg_first = np.concatenate([[0], np.cumsum(n_seg)])[:-1]
-    seg_rank = np.arange(seg_poly.shape[0]) - np.repeat(seg_first, n_seg)
-    seg_start = offs[:-1][seg_poly] + seg_rank * cfg.max_points
-    seg_end = np.minimum(seg_start + cfg.max_points, offs[1:][seg_poly])
-    seg_offsets = np.concatenate([[0], np.cumsum(seg_end - seg_start)]).astype(np.int64)
-    # segments are contiguous slices in order, so the points array is unchanged
-    center = pts[:, :2].astype(np.float64).mean(0) if pts.shape[0] else np.zeros(2)
-    center = np.round(center, 0)  # whole metres: keeps the relative coordinates exact to represent
-    rel = pts.astype(np.float64)
-    rel[:, :2] -= center
-    return MapSegments(points=rel.astype(np.float32), offsets=seg_offsets,
-                       types=scene.map_types[seg_poly].astype(np.int8), center=center)
-
-
-# --------------------------------------------------------------------------------------------------
 # agents
 
 
@@ -256,23 +158,52 @@ def _wrap(a: np.ndarray) -> np.ndarray:
     return (a + np.pi) % (2 * np.pi) - np.pi
 
 
-def select_agents_to_predict(scene: Scene, cfg: SampleConfig, cur: int, report: BuildReport) -> list[int]:
-    """Indices of the tracks to forecast: the scene's own list if non-empty, else UniTraj's filter;
-    then keep `cfg.object_types`. Agents invalid at the current frame are dropped and counted."""
-    wanted = {int(ObjectType[name]) for name in cfg.object_types}
+def path_length(scene: Scene) -> np.ndarray:
+    """[A] planar path length over each track's valid frames, gaps bridged (ScenarioNet's
+    `moving_distance`, which UniTraj's filter reads)."""
+    track, _ = np.nonzero(scene.valid)
+    xy = scene.positions[scene.valid][:, :2].astype(np.float64)
+    step = np.linalg.norm(np.diff(xy, axis=0), axis=1)
+    same = track[1:] == track[:-1]
+    return np.bincount(track[1:][same], weights=step[same], minlength=scene.num_tracks)
+
+
+def filter_whole_scene(scene: Scene, cfg: SampleConfig, cur: int) -> np.ndarray:
+    """UniTraj's filter (`trajectory_filter`) on whole-scene values: vehicle, pedestrian or cyclist;
+    valid in at least `min_valid_ratio` of the scene's frames; a vehicle's path at least
+    `min_vehicle_motion` metres long; valid at the current frame. [A] bool."""
+    types_ok = np.isin(scene.object_type, [ObjectType.VEHICLE, ObjectType.PEDESTRIAN, ObjectType.CYCLIST])
+    ratio = scene.valid.sum(1) / float(max(scene.num_frames, 1))
+    moving = (scene.object_type != ObjectType.VEHICLE) | (path_length(scene) >= cfg.min_vehicle_motion)
+    return types_ok & (ratio >= cfg.min_valid_ratio) & moving & scene.valid[:, cur]
+
+
+def filter_window(scene: Scene, cfg: SampleConfig, cur: int) -> np.ndarray:
+    """Our filter on the past + future window: the same thresholds on the window's frames and on the
+    largest displacement from the current position. [A] bool."""
     T = scene.num_frames
+    lo, hi = max(cur - cfg.past_len + 1, 0), min(cur + cfg.future_len + 1, T)
+    window_valid = scene.valid[:, lo:hi]
+    ratio = window_valid.sum(1) / float(cfg.past_len + cfg.future_len)
+    types_ok = np.isin(scene.object_type, [ObjectType.VEHICLE, ObjectType.PEDESTRIAN, ObjectType.CYCLIST])
+    xy = scene.positions[:, lo:hi, :2]
+    disp = np.where(window_valid, np.linalg.norm(xy - scene.positions[:, cur:cur + 1, :2], axis=-1), 0.0)
+    moving = (scene.object_type != ObjectType.VEHICLE) | (disp.max(1, initial=0.0) >= cfg.min_vehicle_motion)
+    return types_ok & scene.valid[:, cur] & (ratio >= cfg.min_valid_ratio) & moving
+
+
+AGENT_FILTER_RULES = {"unitraj": filter_whole_scene, "window": filter_window}
+
+
+def select_agents_to_predict(scene: Scene, cfg: SampleConfig, cur: int, report: BuildReport) -> list[int]:
+    """Indices of the tracks to forecast: the scene's own list if non-empty, else the filter
+    `cfg.agent_filter`; then keep `cfg.object_types`. Agents invalid at the current frame are
+    dropped and counted."""
+    wanted = {int(ObjectType[name]) for name in cfg.object_types}
     if scene.to_predict.any():
         candidates = np.flatnonzero(scene.to_predict)
     else:
-        lo, hi = max(cur - cfg.past_len + 1, 0), min(cur + cfg.future_len + 1, T)
-        window_valid = scene.valid[:, lo:hi]
-        ratio = window_valid.sum(1) / float(cfg.past_len + cfg.future_len)
-        types_ok = np.isin(scene.object_type, [ObjectType.VEHICLE, ObjectType.PEDESTRIAN, ObjectType.CYCLIST])
-        cur_ok = scene.valid[:, cur] if cur < T else np.zeros(scene.num_tracks, bool)
-        xy = scene.positions[:, lo:hi, :2]
-        disp = np.where(window_valid, np.linalg.norm(xy - scene.positions[:, cur:cur + 1, :2], axis=-1), 0.0)
-        moving = (scene.object_type != ObjectType.VEHICLE) | (disp.max(1, initial=0.0) >= cfg.min_vehicle_motion)
-        candidates = np.flatnonzero(types_ok & cur_ok & (ratio >= cfg.min_valid_ratio) & moving)
+        candidates = np.flatnonzero(AGENT_FILTER_RULES[cfg.agent_filter](scene, cfg, cur))
     out = []
     for i in candidates:
         if int(scene.object_type[i]) not in wanted:
@@ -286,34 +217,40 @@ def select_agents_to_predict(scene: Scene, cfg: SampleConfig, cur: int, report: 
     return out
 
 
-def build_samples(scene: Scene, cfg: SampleConfig, segments: MapSegments | None = None
-                  ) -> tuple[list[Sample], BuildReport]:
-    """All samples of one scene. Samples whose future has no valid step are dropped and counted."""
+def build_samples(scene: Scene, cfg: SampleConfig) -> tuple[list[Sample], BuildReport]:
+    """All samples of one scene. Samples whose future has no valid step are dropped and counted.
+
+    The map is selected once for all the scene's agents (`map_selection.select_maps`)."""
     report = BuildReport()
     cur = scene.current_index if cfg.current_frame is None else int(cfg.current_frame)
     if not 0 <= cur < scene.num_frames:
         report.dropped["current_frame_outside_scene"] += 1
         return [], report
     targets = select_agents_to_predict(scene, cfg, cur, report)
-    if not targets:
-        return [], report
-    if segments is None:
-        segments = build_map_segments(scene, cfg)
     past_frames = np.arange(cur - cfg.past_len + 1, cur + 1)
     fut_frames = np.arange(cur + 1, cur + 1 + cfg.future_len)
-    pos_p, pos_f = _window(scene.positions, past_frames), _window(scene.positions, fut_frames)
-    head_p = _window(scene.headings, past_frames)
-    vel_p, vel_f = _window(scene.velocities, past_frames), _window(scene.velocities, fut_frames)
-    size_p = _window(scene.sizes, past_frames)
-    valid_p, valid_f = _window(scene.valid, past_frames), _window(scene.valid, fut_frames)
-    has_past = valid_p.any(1)
-    cur_xy = scene.positions[:, cur, :2]
-
-    samples = []
+    valid_f = _window(scene.valid, fut_frames)
+    kept = []
     for a in targets:
         if not valid_f[a].any():
             report.dropped["no_valid_future"] += 1
             continue
+        kept.append(a)
+    if not kept:
+        return [], report
+    pos_p, pos_f = _window(scene.positions, past_frames), _window(scene.positions, fut_frames)
+    head_p = _window(scene.headings, past_frames)
+    vel_p, vel_f = _window(scene.velocities, past_frames), _window(scene.velocities, fut_frames)
+    size_p = _window(scene.sizes, past_frames)
+    valid_p = _window(scene.valid, past_frames)
+    has_past = valid_p.any(1)
+    cur_xy = scene.positions[:, cur, :2]
+    origins = np.array([[scene.positions[a, cur, 0], scene.positions[a, cur, 1], scene.headings[a, cur]]
+                        for a in kept], np.float64)
+    segments, map_choice = select_maps(scene, cfg, origins)
+
+    samples = []
+    for a, origin, keep in zip(kept, origins, map_choice):
         ox, oy, oz = (float(v) for v in scene.positions[a, cur])
         heading = float(scene.headings[a, cur])
         c, s = np.cos(heading), np.sin(heading)
@@ -338,32 +275,10 @@ def build_samples(scene: Scene, cfg: SampleConfig, segments: MapSegments | None 
         vf = valid_f[order]
         fut[~vf] = 0.0
 
-        # map: nearest segments to a point `center_offset` ahead, within map_range of the agent
-        origin = np.array([ox, oy, heading], np.float64)
-        if segments.points.shape[0]:
-            # candidates by bounding circle (cheap, per segment), exact distances on their points only
-            rel_agent = np.array([ox, oy]) - segments.center
-            near = np.linalg.norm(segments.seg_centers - rel_agent, axis=1) - segments.seg_radii
-            cand = np.flatnonzero(near <= cfg.map_range + 1e-3)
-            point_idx, cand_off = gather_segments(segments.offsets, cand)
-            local = map_to_agent_frame(segments.points[point_idx], segments.center, origin, oz)
-            ax, ay = cfg.center_offset
-            lx, ly = local[:, 0].astype(np.float64), local[:, 1].astype(np.float64)
-            starts = cand_off[:-1]
-            if cand.size:
-                seg_d = np.minimum.reduceat((lx - ax) ** 2 + (ly - ay) ** 2, starts)
-                seg_near = np.minimum.reduceat(lx ** 2 + ly ** 2, starts)
-            else:
-                seg_d = seg_near = np.zeros(0)
-            ok = np.flatnonzero(seg_near <= cfg.map_range ** 2)
-            chosen = ok[np.argsort(seg_d[ok], kind="stable")][: cfg.max_polylines]
-            chosen.sort()  # keep map order stable (input order) among the chosen
-            keep = cand[chosen]
-            sub_idx, moff = gather_segments(cand_off, chosen)
-            mpts, mtypes = local[sub_idx], segments.types[keep]
-        else:
-            keep = np.zeros(0, np.int64)
-            mpts, moff, mtypes = np.zeros((0, 3), np.float32), np.zeros(1, np.int64), np.zeros(0, np.int8)
+        keep = np.asarray(keep, np.int64)
+        point_idx, moff = gather_segments(segments.offsets, keep)
+        mpts = map_to_agent_frame(segments.points[point_idx], segments.center, origin, oz)
+        mtypes = segments.types[keep]
 
         last = int(np.flatnonzero(vf[0])[-1])
         ttype = classify_trajectory(np.zeros(2), 0.0, st[0, -1, 7:9], fut[0, last, 0:2],

@@ -1,0 +1,441 @@
+"""A sample's map: which pieces of the scene's polylines each agent-centric sample keeps.
+
+Three rules (`SampleConfig.map_selection`), each computed once per scene for all its agents to predict:
+
+- ``"box"`` — UniTraj's Wayformer rule (its `get_map_data`): polylines are not split; each agent keeps
+  the runs of a polyline's points that lie inside a square of half-side `map_range` centred on the point
+  `center_offset` ahead of it, a run longer than `max_points` thinned to `max_points` evenly spaced
+  points, and the `max_polylines` runs nearest (mean point distance) to that point.
+- ``"split"`` — UniTraj's MTR rule (its `get_manually_split_map_data`): polylines are cut where two
+  consecutive points are more than `break_distance` apart and into pieces of `max_points`; each agent
+  keeps the `max_polylines` pieces whose mean point is nearest to the point ahead, at any range.
+- ``"resample"`` — ours: every polyline resampled at `point_spacing` (endpoints kept) and cut into
+  pieces of `max_points`; the nearest pieces to the point ahead among those within `map_range`.
+
+UniTraj's map points (box and split): the polyline types it knows (`UNITRAJ_MAP_TYPES`); road lines
+and edges, and lanes of fewer than `max_points` points, interpolated every `point_spacing` metres from
+the start (the end point dropped, as UniTraj's `interpolate_polyline`); other points as they are.
+Differences from UniTraj's code are listed in docs/samples.md.
+
+The scene's map is stored once (`MapSegments`, the union of the pieces its samples keep) and each
+sample holds the indices of its pieces, so the cache stores a scene's map once.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from unitraj_awta.scene import PolylineType, Scene
+
+_P = PolylineType
+#: the polyline types UniTraj's table knows; it maps the others (undefined lanes, unknown road lines,
+#: driveways, drivable areas) to 0 and skips them
+UNITRAJ_MAP_TYPES = frozenset(int(t) for t in (
+    _P.LANE_FREEWAY, _P.LANE_SURFACE_STREET, _P.LANE_BIKE,
+    _P.ROAD_LINE_BROKEN_SINGLE_WHITE, _P.ROAD_LINE_SOLID_SINGLE_WHITE, _P.ROAD_LINE_SOLID_DOUBLE_WHITE,
+    _P.ROAD_LINE_BROKEN_SINGLE_YELLOW, _P.ROAD_LINE_BROKEN_DOUBLE_YELLOW, _P.ROAD_LINE_SOLID_SINGLE_YELLOW,
+    _P.ROAD_LINE_SOLID_DOUBLE_YELLOW, _P.ROAD_LINE_PASSING_DOUBLE_YELLOW, _P.ROAD_EDGE_BOUNDARY,
+    _P.ROAD_EDGE_MEDIAN, _P.STOP_SIGN, _P.CROSSWALK, _P.SPEED_BUMP))
+_UNITRAJ_LANES = frozenset(int(t) for t in (_P.LANE_FREEWAY, _P.LANE_SURFACE_STREET, _P.LANE_BIKE))
+#: interpolated whatever their length (UniTraj's road lines and road edges)
+_UNITRAJ_ALWAYS_INTERPOLATED = frozenset(int(t) for t in (
+    _P.ROAD_LINE_BROKEN_SINGLE_WHITE, _P.ROAD_LINE_SOLID_SINGLE_WHITE, _P.ROAD_LINE_SOLID_DOUBLE_WHITE,
+    _P.ROAD_LINE_BROKEN_SINGLE_YELLOW, _P.ROAD_LINE_BROKEN_DOUBLE_YELLOW, _P.ROAD_LINE_SOLID_SINGLE_YELLOW,
+    _P.ROAD_LINE_SOLID_DOUBLE_YELLOW, _P.ROAD_LINE_PASSING_DOUBLE_YELLOW, _P.ROAD_EDGE_BOUNDARY,
+    _P.ROAD_EDGE_MEDIAN))
+
+MAP_SELECTIONS = ("box", "split", "resample")
+
+
+@dataclass
+class MapSegments:
+    """Map pieces of a scene, shared by all its samples (the cache stores them once per scene).
+
+    points: [Q, 3] float32, x, y relative to `center` and absolute z (float32 keeps mm precision);
+    offsets: [G + 1] int64; types: [G] int8; center: [2] float64 world x, y.
+    """
+
+    points: np.ndarray
+    offsets: np.ndarray
+    types: np.ndarray
+    center: np.ndarray
+    #: [G, 2] float64 bounding-circle centres (relative to `center`) and [G] radii, for a cheap
+    #: per-sample pre-selection before the exact distances
+    seg_centers: np.ndarray | None = None
+    seg_radii: np.ndarray | None = None
+
+    def __post_init__(self) -> None:
+        if self.seg_centers is None:
+            self.seg_centers, self.seg_radii = bounding_circles(self.points[:, :2].astype(np.float64),
+                                                                self.offsets)
+
+
+def bounding_circles(xy: np.ndarray, offsets: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """xy: [Q, 2], offsets: [G + 1] -> (centres [G, 2] = mean point, radii [G]); empty pieces get 0."""
+    G = offsets.shape[0] - 1
+    counts = np.diff(offsets)
+    mid, rad = np.zeros((G, 2)), np.zeros(G)
+    full = np.flatnonzero(counts > 0)
+    if full.size:
+        starts = offsets[:-1][full]
+        mid[full] = np.add.reduceat(xy, starts, axis=0)[: full.size] / counts[full, None]
+        d = np.linalg.norm(xy - np.repeat(mid, counts, axis=0), axis=1)
+        rad[full] = np.maximum.reduceat(d, starts)[: full.size]
+    return mid, rad
+
+
+def map_to_agent_frame(points: np.ndarray, center: np.ndarray, origin: np.ndarray, origin_z: float
+                       ) -> np.ndarray:
+    """Scene-map points [Q, 3] (relative to `center`) -> [Q, 3] float32 in the agent frame.
+
+    The one place this transform is computed, so the cache can store a scene's map once and rebuild
+    every sample's map bit-identically at load time.
+    """
+    c, s = np.cos(origin[2]), np.sin(origin[2])
+    dx = points[:, 0].astype(np.float64) + (center[0] - origin[0])
+    dy = points[:, 1].astype(np.float64) + (center[1] - origin[1])
+    out = np.empty(points.shape, np.float32)
+    out[:, 0] = c * dx + s * dy
+    out[:, 1] = -s * dx + c * dy
+    out[:, 2] = points[:, 2].astype(np.float64) - origin_z
+    return out
+
+
+def gather_segments(offsets: np.ndarray, index: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Point indices of the segments `index` (in that order) and their new offsets [len(index) + 1]."""
+    counts = (offsets[1:] - offsets[:-1])[index]
+    new_offsets = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
+    starts = np.repeat(offsets[:-1][index] - new_offsets[:-1], counts)
+    return starts + np.arange(new_offsets[-1]), new_offsets
+
+
+def resample_polylines(points: np.ndarray, offsets: np.ndarray, spacing: float
+                       ) -> tuple[np.ndarray, np.ndarray]:
+    """Resample each polyline at `spacing` metres along its arc (endpoints kept), vectorised.
+
+    points: [P, 3], offsets: [L + 1]. Returns (new_points [Q, 3], new_offsets [L + 1]).
+    Single-point polylines (stop signs) stay one point; z is interpolated, not dropped.
+    """
+    L = offsets.shape[0] - 1
+    if L == 0 or points.shape[0] == 0:
+        return np.zeros((0, 3), np.float32), np.zeros(L + 1, np.int64)
+    pts = points.astype(np.float64)
+    counts = np.diff(offsets)
+    poly_of_point = np.repeat(np.arange(L), counts)
+    step = np.linalg.norm(np.diff(pts, axis=0), axis=1)
+    same = poly_of_point[1:] == poly_of_point[:-1]
+    # links between polylines get a length that no query lands inside
+    link = np.where(same, step, spacing * 4.0 + 1.0)
+    gs = np.concatenate([[0.0], np.cumsum(link)])
+    start = gs[offsets[:-1]]
+    length = np.where(counts > 0, gs[np.maximum(offsets[1:] - 1, 0)] - start, 0.0)
+    n_regular = np.floor(length / spacing + 1e-9).astype(np.int64) + 1
+    has_tail = (length - (n_regular - 1) * spacing) > 1e-6
+    n_out = np.where(counts > 0, n_regular + has_tail, 0)
+    new_offsets = np.concatenate([[0], np.cumsum(n_out)]).astype(np.int64)
+    poly_of_q = np.repeat(np.arange(L), n_out)
+    k = np.arange(new_offsets[-1]) - new_offsets[poly_of_q]
+    s_local = np.minimum(k * spacing, length[poly_of_q])
+    q = start[poly_of_q] + s_local
+    j = np.clip(np.searchsorted(gs, q, side="right") - 1, 0, max(pts.shape[0] - 2, 0))
+    if pts.shape[0] == 1:
+        return pts.astype(np.float32).repeat(new_offsets[-1], 0), new_offsets
+    # never interpolate across into the next polyline
+    last_idx = offsets[1:][poly_of_q] - 1
+    j = np.minimum(j, np.maximum(last_idx - 1, offsets[:-1][poly_of_q]))
+    single = counts[poly_of_q] == 1
+    denom = np.maximum(gs[j + 1] - gs[j], 1e-9)
+    t = np.clip((q - gs[j]) / denom, 0.0, 1.0)[:, None]
+    out = pts[j] * (1 - t) + pts[np.minimum(j + 1, pts.shape[0] - 1)] * t
+    out[single] = pts[offsets[:-1][poly_of_q[single]]]
+    return out.astype(np.float32), new_offsets
+
+
+def interpolate_from_start(points: np.ndarray, offsets: np.ndarray, spacing: float
+                           ) -> tuple[np.ndarray, np.ndarray]:
+    """UniTraj's `interpolate_polyline`, vectorised: points every `spacing` metres of planar arc
+    length from the start, strictly before the end (the end point is dropped); a one-point
+    polyline stays as it is, a zero-length one becomes empty. z is interpolated (UniTraj zeroes it).
+
+    points: [P, 3] float64, offsets: [L + 1] -> (new points [Q, 3] float64, new offsets [L + 1]).
+    """
+    L = offsets.shape[0] - 1
+    counts = np.diff(offsets)
+    if L == 0 or points.shape[0] == 0:
+        return np.zeros((0, 3)), np.zeros(L + 1, np.int64)
+    poly_of_point = np.repeat(np.arange(L), counts)
+    step = np.linalg.norm(np.diff(points[:, :2], axis=0), axis=1)
+    step[poly_of_point[1:] != poly_of_point[:-1]] = 0.0  # no arc across polylines
+    gs = np.concatenate([[0.0], np.cumsum(step)])
+    first = offsets[:-1]
+    last = np.maximum(offsets[1:] - 1, first)
+    length = np.where(counts > 0, gs[last] - gs[first], 0.0)
+    # np.arange(0, length, spacing) has ceil(length / spacing) values
+    n_out = np.where(counts == 1, 1, np.ceil(length / spacing).astype(np.int64))
+    n_out = np.where(counts == 0, 0, n_out)
+    new_offsets = np.concatenate([[0], np.cumsum(n_out)]).astype(np.int64)
+    poly_of_q = np.repeat(np.arange(L), n_out)
+    k = np.arange(new_offsets[-1]) - new_offsets[poly_of_q]
+    q = gs[first[poly_of_q]] + k * spacing
+    # the link j -> j + 1 holding q, kept inside its own polyline
+    j = np.searchsorted(gs, q, side="right") - 1
+    j = np.clip(j, first[poly_of_q], np.maximum(last[poly_of_q] - 1, first[poly_of_q]))
+    nxt = np.minimum(j + 1, last[poly_of_q])
+    denom = gs[nxt] - gs[j]
+    t = np.divide(q - gs[j], denom, out=np.zeros_like(q), where=denom > 0)[:, None]
+    out = points[j] * (1 - t) + points[nxt] * t
+    return out, new_offsets
+
+
+def unitraj_polylines(scene: Scene, cfg, keep: np.ndarray | None = None
+                      ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """UniTraj's map points of the polylines `keep` (default all) of the scene's known types:
+    road lines, road edges and lanes of fewer than `cfg.max_points` points interpolated.
+
+    Returns (points [Q, 3] float64 world, offsets [L' + 1], polyline index into the scene [L'])."""
+    types = scene.map_types.astype(np.int64)
+    counts = np.diff(scene.map_offsets)
+    known = np.isin(types, list(UNITRAJ_MAP_TYPES)) & (counts > 0)
+    if keep is not None:
+        known &= keep
+    idx = np.flatnonzero(known)
+    interp = (np.isin(types[idx], list(_UNITRAJ_ALWAYS_INTERPOLATED))
+              | (np.isin(types[idx], list(_UNITRAJ_LANES)) & (counts[idx] < cfg.max_points)))
+    pts = scene.map_points.astype(np.float64)
+    out_pts, out_counts = [], np.zeros(idx.shape[0], np.int64)
+    for flag in (True, False):
+        sel = np.flatnonzero(interp == flag)
+        if sel.size == 0:
+            continue
+        point_idx, offs = gather_segments(scene.map_offsets, idx[sel])
+        p = pts[point_idx]
+        if flag:
+            p, offs = interpolate_from_start(p, offs, cfg.point_spacing)
+        out_pts.append((sel, p, offs))
+        out_counts[sel] = np.diff(offs)
+    offsets = np.concatenate([[0], np.cumsum(out_counts)]).astype(np.int64)
+    points = np.zeros((offsets[-1], 3))
+    for sel, p, offs in out_pts:
+        dst, _ = gather_segments(offsets, sel)
+        points[dst] = p
+    return points, offsets, idx
+
+
+def _scene_center(xy: np.ndarray) -> np.ndarray:
+    # whole metres: keeps the relative coordinates exact to represent
+    return np.round(xy.mean(0), 0) if xy.shape[0] else np.zeros(2)
+
+
+def _agent_frame_xy(xy: np.ndarray, origin: np.ndarray) -> np.ndarray:
+    """World [Q, 2] float64 -> agent-frame [Q, 2] float64."""
+    c, s = np.cos(origin[2]), np.sin(origin[2])
+    dx, dy = xy[:, 0] - origin[0], xy[:, 1] - origin[1]
+    return np.stack([c * dx + s * dy, -s * dx + c * dy], axis=1)
+
+
+def _offset_points(origins: np.ndarray, center_offset) -> np.ndarray:
+    """[n, 3] agent frames (x, y, heading) -> [n, 2] world points `center_offset` ahead."""
+    ax, ay = center_offset
+    c, s = np.cos(origins[:, 2]), np.sin(origins[:, 2])
+    return np.stack([origins[:, 0] + c * ax - s * ay, origins[:, 1] + s * ax + c * ay], axis=1)
+
+
+def _nearest(dist: np.ndarray, k: int) -> np.ndarray:
+    """Indices of the k smallest (stable), returned in increasing index order."""
+    chosen = np.argsort(dist, kind="stable")[:k]
+    chosen.sort()
+    return chosen
+
+
+def _segments(points: np.ndarray, pieces: list[np.ndarray], types: np.ndarray, center: np.ndarray
+              ) -> MapSegments:
+    """MapSegments from world points [Q, 3] float64 and the point indices of each piece."""
+    counts = np.array([p.shape[0] for p in pieces], np.int64)
+    offsets = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
+    rel = points[np.concatenate(pieces)] if pieces else np.zeros((0, 3))
+    rel = rel.copy()
+    rel[:, :2] -= center
+    return MapSegments(points=rel.astype(np.float32), offsets=offsets, types=types.astype(np.int8),
+                       center=center)
+
+
+# --------------------------------------------------------------------------------------------------
+# "box": UniTraj's Wayformer rule
+
+
+def _thin(n: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
+    """Per run of n points: the indices UniTraj keeps, `np.linspace(0, n - 1, k, dtype=int)` when
+    n > k, else all. Returns (run of each kept index, index within the run)."""
+    m = np.minimum(n, k)
+    run = np.repeat(np.arange(n.shape[0]), m)
+    i = np.arange(m.sum()) - np.repeat(np.cumsum(m) - m, m)
+    long = n[run] > k
+    step = np.where(long, (n[run] - 1) / max(k - 1, 1), 1.0)
+    idx = np.where(long, np.floor(i * step), i).astype(np.int64)
+    last = long & (i == k - 1)
+    idx[last] = n[run][last] - 1  # linspace sets its end point exactly
+    return run, idx
+
+
+def select_box(scene: Scene, cfg, origins: np.ndarray) -> tuple[MapSegments, list[np.ndarray]]:
+    """UniTraj's Wayformer map for each agent frame in `origins` [n, 3] (x, y, heading)."""
+    r = float(cfg.map_range)
+    focus = _offset_points(origins, cfg.center_offset)
+    # only polylines that can reach some agent's box are interpolated (the box fits in a circle of r√2)
+    raw_mid, raw_rad = bounding_circles(scene.map_points[:, :2].astype(np.float64), scene.map_offsets)
+    reach = np.zeros(scene.num_polylines, bool)
+    for f in focus:
+        reach |= np.linalg.norm(raw_mid - f, axis=1) - raw_rad <= r * np.sqrt(2.0) + 1e-3
+    points, offsets, poly = unitraj_polylines(scene, cfg, keep=reach)
+    counts = np.diff(offsets)
+    poly_of_point = np.repeat(np.arange(counts.shape[0]), counts)
+    pieces: dict[tuple[int, int], int] = {}
+    piece_points: list[np.ndarray] = []
+    piece_types: list[int] = []
+    chosen_per_agent = []
+    ax, ay = cfg.center_offset
+    for origin in origins:
+        local = _agent_frame_xy(points[:, :2], origin)
+        inside = (np.abs(local[:, 0] - ax) < r) & (np.abs(local[:, 1] - ay) < r)
+        pos = np.flatnonzero(inside)
+        if pos.size == 0:
+            chosen_per_agent.append(np.zeros(0, np.int64))
+            continue
+        # a run starts at an inside point whose predecessor is outside or in another polyline
+        new_run = np.ones(pos.shape[0], bool)
+        new_run[1:] = (np.diff(pos) != 1) | (poly_of_point[pos[1:]] != poly_of_point[pos[:-1]])
+        starts = pos[new_run]
+        n = np.diff(np.append(np.flatnonzero(new_run), pos.shape[0]))
+        run, idx = _thin(n, cfg.max_points)
+        kept = starts[run] + idx
+        # mean distance of the kept points to the point ahead (UniTraj's ranking)
+        d = np.hypot(local[kept, 0] - ax, local[kept, 1] - ay)
+        m = np.bincount(run, minlength=n.shape[0]).astype(np.float64)
+        mean_d = np.bincount(run, weights=d, minlength=n.shape[0]) / m
+        chosen = _nearest(mean_d, cfg.max_polylines)
+        bounds = np.concatenate([[0], np.cumsum(m.astype(np.int64))])
+        ids = np.empty(chosen.shape[0], np.int64)
+        for j, c in enumerate(chosen):
+            key = (int(starts[c]), int(n[c]))
+            g = pieces.get(key)
+            if g is None:
+                g = pieces[key] = len(piece_points)
+                piece_points.append(kept[bounds[c]:bounds[c + 1]])
+                piece_types.append(int(scene.map_types[poly[poly_of_point[starts[c]]]]))
+            ids[j] = g
+        chosen_per_agent.append(ids)
+    center = _scene_center(scene.map_points[:, :2].astype(np.float64))
+    segs = _segments(points, piece_points, np.array(piece_types, np.int64), center)
+    return segs, chosen_per_agent
+
+
+# --------------------------------------------------------------------------------------------------
+# "split": UniTraj's MTR rule
+
+
+def split_pieces(points: np.ndarray, offsets: np.ndarray, break_distance: float, max_points: int
+                 ) -> tuple[np.ndarray, np.ndarray]:
+    """Cut polylines where consecutive points are more than `break_distance` apart (planar), and
+    into pieces of at most `max_points`. Returns (piece offsets [G + 1], polyline of each piece [G])."""
+    counts = np.diff(offsets)
+    Q = int(offsets[-1])
+    poly_of_point = np.repeat(np.arange(counts.shape[0]), counts)
+    brk = np.ones(Q, bool)
+    if Q > 1:
+        gap = np.linalg.norm(np.diff(points[:, :2], axis=0), axis=1) > break_distance
+        brk[1:] = gap | (poly_of_point[1:] != poly_of_point[:-1])
+    run_start = np.flatnonzero(brk)
+    run_len = np.diff(np.append(run_start, Q))
+    n_piece = -(-run_len // max_points)
+    piece_run = np.repeat(np.arange(run_start.shape[0]), n_piece)
+    rank = np.arange(piece_run.shape[0]) - np.repeat(np.cumsum(n_piece) - n_piece, n_piece)
+    p_start = run_start[piece_run] + rank * max_points
+    p_end = np.minimum(p_start + max_points, run_start[piece_run] + run_len[piece_run])
+    piece_offsets = np.concatenate([p_start, p_end[-1:]]) if p_start.size else np.zeros(1, np.int64)
+    return piece_offsets.astype(np.int64), poly_of_point[p_start] if p_start.size else np.zeros(0, np.int64)
+
+
+def select_split(scene: Scene, cfg, origins: np.ndarray) -> tuple[MapSegments, list[np.ndarray]]:
+    """UniTraj's MTR map for each agent frame in `origins` [n, 3]: the nearest pieces, any range."""
+    points, offsets, poly = unitraj_polylines(scene, cfg)
+    piece_offsets, piece_poly = split_pieces(points, offsets, cfg.break_distance, cfg.max_points)
+    center = _scene_center(scene.map_points[:, :2].astype(np.float64))
+    rel = points.copy()
+    rel[:, :2] -= center
+    segs = MapSegments(points=rel.astype(np.float32), offsets=piece_offsets,
+                       types=scene.map_types[poly[piece_poly]].astype(np.int8), center=center)
+    mids = segs.seg_centers  # mean point of each piece, relative to `center`
+    chosen = [_nearest(np.linalg.norm(mids - (f - center), axis=1), cfg.max_polylines)
+              for f in _offset_points(origins, cfg.center_offset)]
+    return segs, chosen
+
+
+# --------------------------------------------------------------------------------------------------
+# "resample": ours
+
+
+def build_map_segments(scene: Scene, cfg, keep: np.ndarray | None = None) -> MapSegments:
+    """Resample the scene's polylines (those in `keep`, default all) and cut them into segments of at
+    most `cfg.max_points` points."""
+    idx = np.arange(scene.num_polylines) if keep is None else np.flatnonzero(keep)
+    point_idx, src_offs = gather_segments(scene.map_offsets, idx)
+    pts, offs = resample_polylines(scene.map_points[point_idx], src_offs, cfg.point_spacing)
+    counts = np.diff(offs)
+    n_seg = -(-counts // cfg.max_points)  # ceil
+    seg_poly = np.repeat(np.arange(counts.shape[0]), n_seg)
+    seg_first = np.concatenate([[0], np.cumsum(n_seg)])[:-1]
+    seg_rank = np.arange(seg_poly.shape[0]) - np.repeat(seg_first, n_seg)
+    seg_start = offs[:-1][seg_poly] + seg_rank * cfg.max_points
+    seg_end = np.minimum(seg_start + cfg.max_points, offs[1:][seg_poly])
+    seg_offsets = np.concatenate([[0], np.cumsum(seg_end - seg_start)]).astype(np.int64)
+    # segments are contiguous slices in order, so the points array is unchanged
+    center = _scene_center(pts[:, :2].astype(np.float64))
+    rel = pts.astype(np.float64)
+    rel[:, :2] -= center
+    return MapSegments(points=rel.astype(np.float32), offsets=seg_offsets,
+                       types=scene.map_types[idx[seg_poly]].astype(np.int8), center=center)
+
+
+def select_resample(scene: Scene, cfg, origins: np.ndarray) -> tuple[MapSegments, list[np.ndarray]]:
+    """Our map for each agent frame: nearest resampled segments to the point ahead, within range."""
+    R = float(cfg.map_range)
+    raw_mid, raw_rad = bounding_circles(scene.map_points[:, :2].astype(np.float64), scene.map_offsets)
+    reach = np.zeros(scene.num_polylines, bool)
+    for o in origins:  # a segment within range of an agent belongs to a polyline within range
+        reach |= np.linalg.norm(raw_mid - o[:2], axis=1) - raw_rad <= R + 1e-3
+    segments = build_map_segments(scene, cfg, keep=reach)
+    ax, ay = cfg.center_offset
+    chosen_per_agent = []
+    for origin in origins:
+        rel_agent = origin[:2] - segments.center
+        near = np.linalg.norm(segments.seg_centers - rel_agent, axis=1) - segments.seg_radii
+        cand = np.flatnonzero(near <= R + 1e-3)
+        if cand.size == 0:
+            chosen_per_agent.append(np.zeros(0, np.int64))
+            continue
+        point_idx, cand_off = gather_segments(segments.offsets, cand)
+        local = map_to_agent_frame(segments.points[point_idx], segments.center,
+                                   np.asarray(origin, np.float64), 0.0)
+        lx, ly = local[:, 0].astype(np.float64), local[:, 1].astype(np.float64)
+        starts = cand_off[:-1]
+        seg_d = np.minimum.reduceat((lx - ax) ** 2 + (ly - ay) ** 2, starts)
+        seg_near = np.minimum.reduceat(lx ** 2 + ly ** 2, starts)
+        ok = np.flatnonzero(seg_near <= R ** 2)
+        chosen = ok[np.argsort(seg_d[ok], kind="stable")][: cfg.max_polylines]
+        chosen.sort()  # keep map order stable (input order) among the chosen
+        chosen_per_agent.append(cand[chosen])
+    return segments, chosen_per_agent
+
+
+SELECTORS = {"box": select_box, "split": select_split, "resample": select_resample}
+
+
+def select_maps(scene: Scene, cfg, origins: np.ndarray) -> tuple[MapSegments, list[np.ndarray]]:
+    """The scene's map pieces and, per agent frame in `origins` [n, 3], the indices of its pieces."""
+    if scene.map_points.shape[0] == 0 or origins.shape[0] == 0:
+        empty = MapSegments(points=np.zeros((0, 3), np.float32), offsets=np.zeros(1, np.int64),
+                            types=np.zeros(0, np.int8), center=np.zeros(2))
+        return empty, [np.zeros(0, np.int64) for _ in range(origins.shape[0])]
+    return SELECTORS[cfg.map_selection](scene, cfg, np.asarray(origins, np.float64))
