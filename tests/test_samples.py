@@ -1,5 +1,7 @@
 """Scene -> samples -> features: every channel on a hand-made scene, invariances, drops."""
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -9,6 +11,7 @@ from unitraj_awta.data.samples import SampleConfig, build_samples, resample_poly
 from unitraj_awta.scene import ObjectType, PolylineType, SceneError
 
 CFG = SampleConfig(max_agents=8, max_polylines=64, max_points=20, map_range=100.0)
+RESAMPLE = dataclasses.replace(CFG, map_selection="resample")  # ours: 0.5 m resampling, cut segments
 
 
 def test_agent_frame_targets_and_context_order():
@@ -65,7 +68,7 @@ def test_acceleration_and_invalid_frames():
 
 
 def test_map_segments_and_features():
-    s = build_samples(straight_scene(), CFG)[0][0]
+    s = build_samples(straight_scene(), RESAMPLE)[0][0]
     counts = np.diff(s.map_offsets)
     assert counts.max() <= 20 and (counts >= 1).all()
     types = set(s.map_types.tolist())
@@ -101,10 +104,13 @@ def test_resample_keeps_endpoints_and_z():
     assert new[2] - new[1] == 1 and new[3] - new[2] == 1  # single points stay single
 
 
-def test_rigid_motion_of_the_world_leaves_samples_unchanged():
+@pytest.mark.parametrize("selection", ["box", "split", "resample"])
+def test_rigid_motion_of_the_world_leaves_samples_unchanged(selection):
+    # the box's edge half a metre from the lane's raw points, so float rounding cannot move one across it
+    cfg = dataclasses.replace(CFG, map_selection=selection, center_offset=(30.5, 0.0))
     scene = straight_scene()
-    a = build_samples(scene, CFG)[0][0]
-    b = build_samples(transform_scene(scene, 1.1, (1234.5, -987.0)), CFG)[0][0]
+    a = build_samples(scene, cfg)[0][0]
+    b = build_samples(transform_scene(scene, 1.1, (1234.5, -987.0)), cfg)[0][0]
     np.testing.assert_allclose(a.agent_states, b.agent_states, atol=2e-3)
     np.testing.assert_allclose(a.agent_future, b.agent_future, atol=2e-3)
     assert a.map_points.shape == b.map_points.shape
