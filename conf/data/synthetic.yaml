@@ -2,7 +2,7 @@
 _target_: unitraj_awta.data.datamodule.ForecastDataModule
 name: synthetic
 # the folder names the split and the sample sizes, so different settings never share a cache
-split_name: synthetic_s${data.synthetic.seed}_n${data.synthetic.train_scenes}_${data.synthetic.val_scenes}_a${data.sample.max_agents}_m${data.sample.max_polylines}_p${data.sample.max_points}
+split_name: synthetic_s${data.synthetic.seed}_n${data.synthetic.train_scenes}_${data.synthetic.val_scenes}_a${data.sample.max_agents}_m${data.sample.max_polylines}_p${data.sample.max_points}_${data.sample.map_selection}
 train_dir: ${paths.data_dir}/${data.split_name}/train
 val_dir: ${paths.data_dir}/${data.split_name}/val
 test_dir: null
@@ -21,8 +21,11 @@ sample:
   map_range: 100.0
   center_offset: [30.0, 0.0]
   object_types: [VEHICLE]
+  agent_filter: unitraj     # unused here: every synthetic scene lists its agents to predict
   min_valid_ratio: 0.5
   min_vehicle_motion: 2.0
+  map_selection: resample   # ours (the study's numbers were made with it); box / split = UniTraj's
+  break_distance: 1.0
 features:
   mask_z: true
   mask_size: true

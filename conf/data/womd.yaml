@@ -16,8 +16,11 @@ sample:
   map_range: 100.0
   center_offset: [30.0, 0.0]
   object_types: [VEHICLE]
+  agent_filter: unitraj     # scenes without a to-predict list: UniTraj's whole-scene rule; window = ours
   min_valid_ratio: 0.5
   min_vehicle_motion: 2.0
+  map_selection: box        # UniTraj's Wayformer map; split = its MTR map (the mtr experiments); resample = ours
+  break_distance: 1.0       # split: a longer gap between consecutive points starts a new polyline
 features:
   mask_z: true
   mask_size: true

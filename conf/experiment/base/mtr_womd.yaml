@@ -16,6 +16,7 @@ data:
     max_agents: 64
     max_polylines: 768
     max_points: 20
+    map_selection: split  # UniTraj's MTR map: pieces split at gaps, the 768 nearest at any range
   agent_feat_dim: 39      # 18 + past_len (21)
   map_feat_dim: 29
 trainer:
