@@ -189,38 +189,105 @@ def interpolate_from_start(points: np.ndarray, offsets: np.ndarray, spacing: flo
     return out, new_offsets
 
 
-def unitraj_polylines(scene: Scene, cfg, keep: np.ndarray | None = None
-                      ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """UniTraj's map points of the polylines `keep` (default all) of the scene's known types:
-    road lines, road edges and lanes of fewer than `cfg.max_points` points interpolated.
+@dataclass
+class UnitrajPoints:
+    """UniTraj's map points near some agents: for each kept point its polyline and its index `k` in
+    that polyline as UniTraj's full preprocessing would number it, sorted by (polyline, k).
 
-    Returns (points [Q, 3] float64 world, offsets [L' + 1], polyline index into the scene [L'])."""
+    points: [Q, 3] float64 world; poly: [Q] scene polyline index; k: [Q];
+    n_full: [L] points each scene polyline has in UniTraj's full map (0 for the types it drops);
+    interpolated: [L] bool.
+    """
+
+    points: np.ndarray
+    poly: np.ndarray
+    k: np.ndarray
+    n_full: np.ndarray
+    interpolated: np.ndarray
+
+
+def _segment_distance(a: np.ndarray, b: np.ndarray, foci: np.ndarray) -> np.ndarray:
+    """[N] distance from the nearest of `foci` [n, 2] to each planar segment a[i] -> b[i] ([N, 2])."""
+    ab = b - a
+    ll = np.einsum("ij,ij->i", ab, ab)
+    out = np.full(a.shape[0], np.inf)
+    for f in foci:
+        af = f - a
+        t = np.clip(np.divide(np.einsum("ij,ij->i", af, ab), ll, out=np.zeros_like(ll), where=ll > 0), 0.0, 1.0)
+        out = np.minimum(out, np.hypot(af[:, 0] - t * ab[:, 0], af[:, 1] - t * ab[:, 1]))
+    return out
+
+
+def unitraj_points(scene: Scene, cfg, foci: np.ndarray, reach: float) -> UnitrajPoints:
+    """UniTraj's map points (see the module docstring) within `reach` metres of some point of `foci`
+    [n, 2] — computed only there: a link of raw points farther than `reach` from every focus is never
+    interpolated. The points kept are exactly those of the full map within reach (`reach` = inf: all)."""
     types = scene.map_types.astype(np.int64)
-    counts = np.diff(scene.map_offsets)
+    offsets = scene.map_offsets
+    counts = np.diff(offsets)
+    L = counts.shape[0]
     known = np.isin(types, list(UNITRAJ_MAP_TYPES)) & (counts > 0)
-    if keep is not None:
-        known &= keep
-    idx = np.flatnonzero(known)
-    interp = (np.isin(types[idx], list(_UNITRAJ_ALWAYS_INTERPOLATED))
-              | (np.isin(types[idx], list(_UNITRAJ_LANES)) & (counts[idx] < cfg.max_points)))
+    interp = known & (np.isin(types, list(_UNITRAJ_ALWAYS_INTERPOLATED))
+                      | (np.isin(types, list(_UNITRAJ_LANES)) & (counts < cfg.max_points)))
     pts = scene.map_points.astype(np.float64)
-    out_pts, out_counts = [], np.zeros(idx.shape[0], np.int64)
-    for flag in (True, False):
-        sel = np.flatnonzero(interp == flag)
-        if sel.size == 0:
-            continue
-        point_idx, offs = gather_segments(scene.map_offsets, idx[sel])
-        p = pts[point_idx]
-        if flag:
-            p, offs = interpolate_from_start(p, offs, cfg.point_spacing)
-        out_pts.append((sel, p, offs))
-        out_counts[sel] = np.diff(offs)
-    offsets = np.concatenate([[0], np.cumsum(out_counts)]).astype(np.int64)
-    points = np.zeros((offsets[-1], 3))
-    for sel, p, offs in out_pts:
-        dst, _ = gather_segments(offsets, sel)
-        points[dst] = p
-    return points, offsets, idx
+    P = pts.shape[0]
+    poly_of_point = np.repeat(np.arange(L), counts)
+    k_raw = np.arange(P) - offsets[:-1][poly_of_point]
+    step = np.linalg.norm(np.diff(pts[:, :2], axis=0), axis=1)
+    same = poly_of_point[1:] == poly_of_point[:-1]
+    step[~same] = 0.0
+    gs = np.concatenate([[0.0], np.cumsum(step)])
+    first, last = offsets[:-1], np.maximum(offsets[1:] - 1, offsets[:-1])
+    length = np.where(counts > 0, gs[last] - gs[np.minimum(first, max(P - 1, 0))], 0.0)
+    sp = float(cfg.point_spacing)
+    n_interp = np.where(counts == 1, 1, np.ceil(length / sp).astype(np.int64))
+    n_full = np.where(interp, n_interp, np.where(known, counts, 0))
+    finite = np.isfinite(reach)
+    if finite and P:
+        point_near = np.full(P, np.inf)
+        for f in foci:
+            point_near = np.minimum(point_near, np.hypot(pts[:, 0] - f[0], pts[:, 1] - f[1]))
+        point_ok = point_near <= reach
+    else:
+        point_ok = np.ones(P, bool)
+    # raw polylines: their own points within reach
+    raw_sel = np.flatnonzero(point_ok & known[poly_of_point] & ~interp[poly_of_point])
+    parts = [(pts[raw_sel], poly_of_point[raw_sel], k_raw[raw_sel])]
+    # one-point interpolated polylines stay one point
+    one = np.flatnonzero(point_ok & interp[poly_of_point] & (counts[poly_of_point] == 1))
+    parts.append((pts[one], poly_of_point[one], np.zeros(one.shape[0], np.int64)))
+    # the other interpolated ones: the k whose arc position falls on a link within reach
+    links = np.flatnonzero(same & interp[poly_of_point[:-1]])
+    if finite and links.size:
+        links = links[_segment_distance(pts[links, :2], pts[links + 1, :2], foci) <= reach]
+    if links.size:
+        lp = poly_of_point[links]
+        s0 = gs[first[lp]]
+        lo = np.maximum(np.floor((gs[links] - s0) / sp).astype(np.int64) - 1, 0)
+        hi = np.minimum(np.ceil((gs[links + 1] - s0) / sp).astype(np.int64) + 1, n_full[lp] - 1)
+        n = np.maximum(hi - lo + 1, 0)
+        cand_poly = np.repeat(lp, n)
+        cand_k = np.repeat(lo, n) + (np.arange(n.sum()) - np.repeat(np.cumsum(n) - n, n))
+        key = np.unique(cand_poly * (int(n_full.max()) + 1) + cand_k)
+        cand_poly, cand_k = key // (int(n_full.max()) + 1), key % (int(n_full.max()) + 1)
+        q = gs[first[cand_poly]] + cand_k * sp
+        j = np.searchsorted(gs, q, side="right") - 1
+        f0, l0 = first[cand_poly], last[cand_poly]
+        j = np.clip(j, f0, np.maximum(l0 - 1, f0))
+        ok = np.zeros(P, bool)
+        ok[links] = True
+        keep = ok[j]
+        j, q, cand_poly, cand_k = j[keep], q[keep], cand_poly[keep], cand_k[keep]
+        nxt = j + 1
+        denom = gs[nxt] - gs[j]
+        t = np.divide(q - gs[j], denom, out=np.zeros_like(q), where=denom > 0)[:, None]
+        parts.append((pts[j] * (1 - t) + pts[nxt] * t, cand_poly, cand_k))
+    points = np.concatenate([p[0] for p in parts]) if parts else np.zeros((0, 3))
+    poly = np.concatenate([p[1] for p in parts]).astype(np.int64)
+    k = np.concatenate([p[2] for p in parts]).astype(np.int64)
+    order = np.lexsort((k, poly))
+    return UnitrajPoints(points=points[order], poly=poly[order], k=k[order], n_full=n_full,
+                         interpolated=interp)
 
 
 def _scene_center(xy: np.ndarray) -> np.ndarray:
@@ -283,51 +350,45 @@ def select_box(scene: Scene, cfg, origins: np.ndarray) -> tuple[MapSegments, lis
     """UniTraj's Wayformer map for each agent frame in `origins` [n, 3] (x, y, heading)."""
     r = float(cfg.map_range)
     focus = _offset_points(origins, cfg.center_offset)
-    # only polylines that can reach some agent's box are interpolated (the box fits in a circle of r√2)
-    raw_mid, raw_rad = bounding_circles(scene.map_points[:, :2].astype(np.float64), scene.map_offsets)
-    reach = np.zeros(scene.num_polylines, bool)
-    for f in focus:
-        reach |= np.linalg.norm(raw_mid - f, axis=1) - raw_rad <= r * np.sqrt(2.0) + 1e-3
-    points, offsets, poly = unitraj_polylines(scene, cfg, keep=reach)
-    counts = np.diff(offsets)
-    poly_of_point = np.repeat(np.arange(counts.shape[0]), counts)
-    pieces: dict[tuple[int, int], int] = {}
+    # only the map within reach of some agent's box is computed (the box fits in a circle of r√2)
+    up = unitraj_points(scene, cfg, focus, r * np.sqrt(2.0) + 1e-3)
+    pieces: dict[tuple[int, int, int], int] = {}
     piece_points: list[np.ndarray] = []
     piece_types: list[int] = []
     chosen_per_agent = []
     ax, ay = cfg.center_offset
     for origin in origins:
-        local = _agent_frame_xy(points[:, :2], origin)
+        local = _agent_frame_xy(up.points[:, :2], origin)
         inside = (np.abs(local[:, 0] - ax) < r) & (np.abs(local[:, 1] - ay) < r)
         pos = np.flatnonzero(inside)
         if pos.size == 0:
             chosen_per_agent.append(np.zeros(0, np.int64))
             continue
-        # a run starts at an inside point whose predecessor is outside or in another polyline
+        # a run starts at an inside point whose predecessor in its polyline is not inside
         new_run = np.ones(pos.shape[0], bool)
-        new_run[1:] = (np.diff(pos) != 1) | (poly_of_point[pos[1:]] != poly_of_point[pos[:-1]])
+        new_run[1:] = ((up.poly[pos[1:]] != up.poly[pos[:-1]]) | (up.k[pos[1:]] != up.k[pos[:-1]] + 1))
         starts = pos[new_run]
         n = np.diff(np.append(np.flatnonzero(new_run), pos.shape[0]))
         run, idx = _thin(n, cfg.max_points)
         kept = starts[run] + idx
         # mean distance of the kept points to the point ahead (UniTraj's ranking)
         d = np.hypot(local[kept, 0] - ax, local[kept, 1] - ay)
-        m = np.bincount(run, minlength=n.shape[0]).astype(np.float64)
+        m = np.bincount(run, minlength=n.shape[0])
         mean_d = np.bincount(run, weights=d, minlength=n.shape[0]) / m
         chosen = _nearest(mean_d, cfg.max_polylines)
-        bounds = np.concatenate([[0], np.cumsum(m.astype(np.int64))])
+        bounds = np.concatenate([[0], np.cumsum(m)])
         ids = np.empty(chosen.shape[0], np.int64)
         for j, c in enumerate(chosen):
-            key = (int(starts[c]), int(n[c]))
+            key = (int(up.poly[starts[c]]), int(up.k[starts[c]]), int(n[c]))
             g = pieces.get(key)
             if g is None:
                 g = pieces[key] = len(piece_points)
                 piece_points.append(kept[bounds[c]:bounds[c + 1]])
-                piece_types.append(int(scene.map_types[poly[poly_of_point[starts[c]]]]))
+                piece_types.append(int(scene.map_types[key[0]]))
             ids[j] = g
         chosen_per_agent.append(ids)
     center = _scene_center(scene.map_points[:, :2].astype(np.float64))
-    segs = _segments(points, piece_points, np.array(piece_types, np.int64), center)
+    segs = _segments(up.points, piece_points, np.array(piece_types, np.int64), center)
     return segs, chosen_per_agent
 
 
@@ -357,19 +418,76 @@ def split_pieces(points: np.ndarray, offsets: np.ndarray, break_distance: float,
     return piece_offsets.astype(np.int64), poly_of_point[p_start] if p_start.size else np.zeros(0, np.int64)
 
 
+def _pieces_of_points(up: UnitrajPoints, scene: Scene, cfg) -> tuple[np.ndarray, np.ndarray]:
+    """Split-rule piece of every point of `up` as a global sort key (polyline, rank), and whether the
+    piece is complete (all its points are in `up`). [Q] int64, [Q] bool."""
+    P = cfg.max_points
+    Q = up.points.shape[0]
+    rank = np.zeros(Q, np.int64)
+    size = np.zeros(Q, np.int64)
+    lazy = up.interpolated[up.poly]
+    # interpolated polylines (consecutive points <= spacing <= break_distance apart): chunks of P by k
+    rank[lazy] = up.k[lazy] // P
+    size[lazy] = np.minimum(P, up.n_full[up.poly[lazy]] - rank[lazy] * P)
+    # raw polylines: the rule on all their points (cheap: no interpolation)
+    raw_polys = np.unique(up.poly[~lazy])
+    if raw_polys.size:
+        point_idx, offs = gather_segments(scene.map_offsets, raw_polys)
+        piece_offsets, piece_poly = split_pieces(scene.map_points[point_idx].astype(np.float64), offs,
+                                                 cfg.break_distance, P)
+        piece_sizes = np.diff(piece_offsets)
+        first_piece = np.searchsorted(piece_poly, np.arange(raw_polys.shape[0]))
+        raw_q = np.flatnonzero(~lazy)
+        which = np.searchsorted(raw_polys, up.poly[raw_q])
+        g = np.searchsorted(piece_offsets, offs[which] + up.k[raw_q], side="right") - 1
+        rank[raw_q] = g - first_piece[which]
+        size[raw_q] = piece_sizes[g]
+    key = up.poly * (int(up.n_full.max(initial=0)) + 1) + rank
+    _, inv, have = np.unique(key, return_inverse=True, return_counts=True)
+    return key, have[inv] == size
+
+
 def select_split(scene: Scene, cfg, origins: np.ndarray) -> tuple[MapSegments, list[np.ndarray]]:
-    """UniTraj's MTR map for each agent frame in `origins` [n, 3]: the nearest pieces, any range."""
-    points, offsets, poly = unitraj_polylines(scene, cfg)
-    piece_offsets, piece_poly = split_pieces(points, offsets, cfg.break_distance, cfg.max_points)
+    """UniTraj's MTR map for each agent frame in `origins` [n, 3]: the nearest pieces, at any range.
+
+    Exact with a growing search radius rho: a piece's points lie within D = (max_points - 1) x
+    break_distance of each other, so a piece with a point farther than rho + D from the point ahead has
+    its mean farther than rho; once max_polylines complete pieces have their mean within rho, no other
+    piece can be among the nearest."""
+    focus = _offset_points(origins, cfg.center_offset)
+    D = (cfg.max_points - 1) * max(cfg.break_distance, cfg.point_spacing)
+    rho = 2.0 * float(cfg.map_range)
+    lazy_ok = cfg.point_spacing <= cfg.break_distance
+    while True:
+        reach = rho + D if lazy_ok else np.inf
+        up = unitraj_points(scene, cfg, focus, reach)
+        covers_all = up.points.shape[0] == int(up.n_full.sum())
+        key, complete = _pieces_of_points(up, scene, cfg)
+        ukey, start, inv = np.unique(key, return_index=True, return_inverse=True)
+        counts = np.bincount(inv, minlength=ukey.shape[0])
+        full = np.bincount(inv, weights=complete.astype(np.float64), minlength=ukey.shape[0]) > 0
+        mids = np.stack([np.bincount(inv, weights=up.points[:, c], minlength=ukey.shape[0])
+                         / np.maximum(counts, 1) for c in (0, 1)], axis=1)
+        chosen, enough = [], True
+        for f in focus:
+            d = np.hypot(mids[:, 0] - f[0], mids[:, 1] - f[1])
+            d[~full] = np.inf  # an incomplete piece is farther than rho
+            if not covers_all and np.count_nonzero(d <= rho) < cfg.max_polylines:
+                enough = False
+                break
+            c = _nearest(d, cfg.max_polylines)
+            chosen.append(c[np.isfinite(d[c])])
+        if enough:
+            break
+        rho *= 2.0
+    used = np.unique(np.concatenate(chosen)) if chosen else np.zeros(0, np.int64)
+    order = np.argsort(inv, kind="stable")  # points grouped by piece, in (polyline, k) order
+    bounds = np.concatenate([[0], np.cumsum(counts)])
+    pieces = [order[bounds[g]:bounds[g + 1]] for g in used]
     center = _scene_center(scene.map_points[:, :2].astype(np.float64))
-    rel = points.copy()
-    rel[:, :2] -= center
-    segs = MapSegments(points=rel.astype(np.float32), offsets=piece_offsets,
-                       types=scene.map_types[poly[piece_poly]].astype(np.int8), center=center)
-    mids = segs.seg_centers  # mean point of each piece, relative to `center`
-    chosen = [_nearest(np.linalg.norm(mids - (f - center), axis=1), cfg.max_polylines)
-              for f in _offset_points(origins, cfg.center_offset)]
-    return segs, chosen
+    types = scene.map_types[up.poly[start[used]]].astype(np.int64)
+    segs = _segments(up.points, pieces, types, center)
+    return segs, [np.searchsorted(used, c) for c in chosen]
 
 
 # --------------------------------------------------------------------------------------------------
