@@ -94,8 +94,9 @@ def test_cli_on_real_samples_with_bad_records(tmp_path):
     womd_path, offsets = _womd_input(tmp_path)
     sn_dir = _scenarionet_input(tmp_path)
     runs = {"av2": av2_dir, "womd": womd_path, "scenarionet": sn_dir}
-    expect = {  # scenes read, scenes failed, samples written (UniTraj window, vehicles)
-        "av2": (1, 2, 2), "womd": (1, 2, 2), "scenarionet": (2, 1, 14)}
+    expect = {  # scenes read, scenes failed, samples written (UniTraj window, vehicles); the nuScenes
+        # scenes list no tracks to predict: UniTraj's whole-scene filter picks 10 (the window rule 14)
+        "av2": (1, 2, 2), "womd": (1, 2, 2), "scenarionet": (2, 1, 10)}
     manifests = {}
     for source, inp in runs.items():
         out = tmp_path / f"cache_{source}"

@@ -3,7 +3,7 @@ preprocessing on its own 61 nuScenes samples, and the rules on hand-made scenes.
 
 Reference: `tests/fixtures/unitraj_nuscenes61.npz`, UniTraj's output on
 `../shared/data/scenarionet/unitraj_nuscenes61/` (UniTraj's `unitraj/data_samples/nuscenes` at commit
-dea7c74). Made by `tests/fixtures/make_unitraj_reference.py`, which runs UniTraj's own
+dea7c74). Made by `benchmarks/unitraj_anchor.py --fixture` (2026-12-14), which runs UniTraj's own
 `BaseDataset.preprocess / process / postprocess` (vita-epfl/UniTraj dea7c74, `unitraj/datasets/`) with
 its `config.yaml` + `method/wayformer.yaml` / `method/MTR.yaml` and `remove_outliers=False`, in a scratch
 venv outside the repository; metadrive's package `__init__` (pygame, panda3d) and scenarionet (not on

@@ -233,7 +233,8 @@ def unitraj_points(scene: Scene, cfg, foci: np.ndarray, reach: float) -> Unitraj
     P = pts.shape[0]
     poly_of_point = np.repeat(np.arange(L), counts)
     k_raw = np.arange(P) - offsets[:-1][poly_of_point]
-    step = np.linalg.norm(np.diff(pts[:, :2], axis=0), axis=1)
+    d = np.diff(pts[:, :2], axis=0)
+    step = np.hypot(d[:, 0], d[:, 1])
     same = poly_of_point[1:] == poly_of_point[:-1]
     step[~same] = 0.0
     gs = np.concatenate([[0.0], np.cumsum(step)])
@@ -257,19 +258,27 @@ def unitraj_points(scene: Scene, cfg, foci: np.ndarray, reach: float) -> Unitraj
     one = np.flatnonzero(point_ok & interp[poly_of_point] & (counts[poly_of_point] == 1))
     parts.append((pts[one], poly_of_point[one], np.zeros(one.shape[0], np.int64)))
     # the other interpolated ones: the k whose arc position falls on a link within reach
-    links = np.flatnonzero(same & interp[poly_of_point[:-1]])
-    if finite and links.size:
+    if finite:
+        # a link is no nearer than its nearer end minus its length: the exact distance only for the rest
+        links = np.flatnonzero(same & interp[poly_of_point[:-1]]
+                               & (np.minimum(point_near[:-1], point_near[1:]) - step <= reach))
         links = links[_segment_distance(pts[links, :2], pts[links + 1, :2], foci) <= reach]
+    else:
+        links = np.flatnonzero(same & interp[poly_of_point[:-1]])
     if links.size:
         lp = poly_of_point[links]
         s0 = gs[first[lp]]
         lo = np.maximum(np.floor((gs[links] - s0) / sp).astype(np.int64) - 1, 0)
         hi = np.minimum(np.ceil((gs[links + 1] - s0) / sp).astype(np.int64) + 1, n_full[lp] - 1)
+        # the k ranges of consecutive links overlap (by the margin): merge them, so no k repeats
+        new = np.ones(links.shape[0], bool)
+        new[1:] = (lp[1:] != lp[:-1]) | (lo[1:] > hi[:-1] + 1)
+        lo = lo[new]
+        hi = np.maximum.reduceat(hi, np.flatnonzero(new))
+        lp = lp[new]
         n = np.maximum(hi - lo + 1, 0)
         cand_poly = np.repeat(lp, n)
         cand_k = np.repeat(lo, n) + (np.arange(n.sum()) - np.repeat(np.cumsum(n) - n, n))
-        key = np.unique(cand_poly * (int(n_full.max()) + 1) + cand_k)
-        cand_poly, cand_k = key // (int(n_full.max()) + 1), key % (int(n_full.max()) + 1)
         q = gs[first[cand_poly]] + cand_k * sp
         j = np.searchsorted(gs, q, side="right") - 1
         f0, l0 = first[cand_poly], last[cand_poly]
