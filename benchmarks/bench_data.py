@@ -1,15 +1,26 @@
-"""Data benchmarks: samples built per second per core, cache bytes per sample, random-read samples/s.
+"""Data benchmarks: samples built per second per core, cache bytes per sample, random-read samples/s,
+and preprocessing time per sample against UniTraj on the same inputs.
 
-    python -m benchmarks.bench_data [--scenes 64]
+    python -m benchmarks.bench_data [--scenes 64] [--repeat 5]
+        [--unitraj-python PY --unitraj UNITRAJ_CHECKOUT]   # measure UniTraj's anchor in the same run
 
-Runs on synthetic scenes of realistic size (`--dense`: ~80 tracks, ~300 polylines) at the Wayformer and
-MTR sample sizes. Writes benchmarks/results/data.json and prints a markdown table.
+Cache and loader rows: synthetic scenes of realistic size (`--dense`: ~80 tracks, ~300 polylines) at the
+Wayformer and MTR sample sizes. Preprocessing rows (read + sample building, CPU ms per sample, one
+thread, median of `--repeat` passes), on the two inputs UniTraj is compared on:
+- `nuscenes61`: UniTraj's own 61 nuScenes samples (../shared/data/scenarionet/unitraj_nuscenes61);
+- `womd_scenarionet`: the real WOMD scenario (../shared/data/womd), written as a ScenarioNet database by
+  `data_prep/scenarionet_writer.py` with no tracks to predict, so both sides apply their agent filter.
+The anchor is UniTraj's own preprocessing (`benchmarks/unitraj_anchor.py`) on that very input: measured
+in this run when `--unitraj-python` / `--unitraj` are given, else the figure recorded for that input
+(`RECORDED_UNITRAJ`, with its source). Writes benchmarks/results/data.json and prints markdown tables.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import statistics
+import subprocess
 import tempfile
 import time
 from pathlib import Path
@@ -21,14 +32,74 @@ from torch.utils.data import DataLoader
 from benchmarks.machine import cpu_name
 from data_prep.pipeline import run_pipeline
 from data_prep.presets import PRESETS
+from data_prep.scenarionet import ScenarioNetSource
+from data_prep.scenarionet_writer import write_scenarionet_database
 from data_prep.synthetic import SyntheticSource, generate_scene
+from data_prep.womd import WomdSource
 from unitraj_awta.data.cache import CacheReader
 from unitraj_awta.data.dataset import SampleDataset, collate_samples
 from unitraj_awta.data.samples import SampleConfig, build_samples
 
 UNITRAJ_BYTES = {"wayformer": 1.51e6, "mtr": 2.11e6}
+# ../shared/data beside the repository (CI's layout), else the workspace's copy
+SHARED = next((p for p in (Path(__file__).resolve().parents[2] / "shared" / "data", Path("/work/shared/data"))
+               if p.is_dir()), Path(__file__).resolve().parents[2] / "shared" / "data")
+ROOT = Path(__file__).resolve().parents[1]
+# UniTraj's CPU ms per sample (read + preprocess + process + postprocess, one thread), recorded for
+# these very inputs; used when UniTraj is not run in the same run
+RECORDED_UNITRAJ = {
+    ("nuscenes61", "wayformer"): (57.4, "../shared/data/README.md (2-core Xeon, median of 7, 2026-12-14)"),
+    ("nuscenes61", "mtr"): (67.9, "../shared/data/README.md (2-core Xeon, median of 7, 2026-12-14)"),
+}
 
 
+def _preprocessing_inputs(tmp: Path) -> dict[str, Path]:
+    womd = WomdSource(SHARED / "womd" / "motion_data_one_scenario.tfrecord")
+    scenes = [s for item in womd.work_items() for s in womd.read(item)]
+    return {"nuscenes61": SHARED / "scenarionet" / "unitraj_nuscenes61",
+            "womd_scenarionet": write_scenarionet_database(scenes, tmp / "womd_scenarionet")}
+
+
+def ours_ms_per_sample(db: Path, preset: str, repeat: int) -> tuple[float, int]:
+    """Median over `repeat` passes of CPU ms per sample: read every scenario + build its samples."""
+    cfg = SampleConfig(**PRESETS[preset], current_frame=20)
+    source = ScenarioNetSource(db)
+    items = source.work_items()
+    runs, n = [], 0
+    for _ in range(repeat):
+        n, t0 = 0, time.process_time()
+        for item in items:
+            for scene in source.read(item):
+                n += len(build_samples(scene, cfg)[0])
+        runs.append(1000.0 * (time.process_time() - t0) / max(n, 1))
+    return statistics.median(runs), n
+
+
+def unitraj_ms_per_sample(python: str, unitraj: str, db: Path, repeat: int) -> dict:
+    """UniTraj's figure on `db`, measured now by `benchmarks/unitraj_anchor.py` in `python`."""
+    out = subprocess.run([python, str(ROOT / "benchmarks" / "unitraj_anchor.py"), "--unitraj", unitraj,
+                          "--db", str(db), "--repeat", str(repeat)], capture_output=True, text=True,
+                         env={"OMP_NUM_THREADS": "1", "PATH": "/usr/bin:/bin"}, check=True)
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+def bench_preprocessing(tmp: Path, repeat: int, unitraj_python: str | None, unitraj: str | None) -> list[dict]:
+    rows = []
+    for name, db in _preprocessing_inputs(tmp).items():
+        measured = unitraj_ms_per_sample(unitraj_python, unitraj, db, repeat) if unitraj_python else None
+        for preset in ("wayformer", "mtr"):
+            ms, n = ours_ms_per_sample(db, preset, repeat)
+            if measured:
+                anchor, source = measured[preset]["ms_per_sample"], "measured in this run (benchmarks/unitraj_anchor.py)"
+                anchor_samples = measured[preset]["samples"]
+            else:
+                anchor, source = RECORDED_UNITRAJ.get((name, preset), (None, "not recorded for this input"))
+                anchor_samples = None
+            rows.append({"input": name, "preset": preset, "samples": n, "ms_per_sample": ms,
+                         "unitraj_ms_per_sample": anchor, "unitraj_samples": anchor_samples,
+                         "anchor_source": source,
+                         "speedup_vs_unitraj": anchor / ms if anchor else None})
+    return rows
 
 
 def bench_preset(name: str, scenes: int, tmp: Path) -> dict:
@@ -63,18 +134,33 @@ def bench_preset(name: str, scenes: int, tmp: Path) -> dict:
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--scenes", type=int, default=64)
+    ap.add_argument("--repeat", type=int, default=5, help="passes over each preprocessing input (median)")
+    ap.add_argument("--unitraj-python", help="a python with UniTraj's needs (see benchmarks/unitraj_anchor.py)")
+    ap.add_argument("--unitraj", help="a vita-epfl/UniTraj checkout (dea7c74)")
+    ap.add_argument("--only-preprocessing", action="store_true", help="skip the cache and loader rows")
     args = ap.parse_args()
     torch.set_num_threads(1)
     with tempfile.TemporaryDirectory() as tmp:
-        rows = [bench_preset(p, args.scenes, Path(tmp)) for p in ("wayformer", "mtr")]
+        rows = [] if args.only_preprocessing else [bench_preset(p, args.scenes, Path(tmp)) for p in ("wayformer", "mtr")]
+        pre = bench_preprocessing(Path(tmp), args.repeat, args.unitraj_python, args.unitraj)
     meta = {"machine": cpu_name(), "date": time.strftime("%Y-%m-%d"), "torch": torch.__version__}
     Path("benchmarks/results").mkdir(parents=True, exist_ok=True)
-    Path("benchmarks/results/data.json").write_text(json.dumps({"meta": meta, "rows": rows}, indent=2))
+    if args.only_preprocessing and Path("benchmarks/results/data.json").is_file():
+        old = json.loads(Path("benchmarks/results/data.json").read_text())
+        rows = [r for r in old.get("rows", []) if "input" not in r]
+    Path("benchmarks/results/data.json").write_text(json.dumps({"meta": meta, "rows": rows + pre}, indent=2))
     print(f"machine: {meta['machine']}, {meta['date']}")
+    print("| input | preset | samples (ours / UniTraj) | ours ms/sample | UniTraj ms/sample | speed-up | anchor |")
+    print("|---|---|---|---|---|---|---|")
+    for r in pre:
+        anchor = f"{r['unitraj_ms_per_sample']:.1f}" if r["unitraj_ms_per_sample"] else "–"
+        speed = f"{r['speedup_vs_unitraj']:.1f}x" if r["speedup_vs_unitraj"] else "–"
+        print(f"| {r['input']} | {r['preset']} | {r['samples']} / {r['unitraj_samples'] or '–'} | "
+              f"{r['ms_per_sample']:.2f} | {anchor} | {speed} | {r['anchor_source']} |")
     print("| preset | samples/s/core (build) | ms/sample | pipeline scenes/s | KB/sample | vs UniTraj | "
           "read samples/s (0 workers) | (2 workers) |")
     print("|---|---|---|---|---|---|---|---|")
-    for r in rows:
+    for r in (r for r in rows if "input" not in r):
         print(f"| {r['preset']} | {r['samples_per_s_per_core']:.0f} | {r['ms_per_sample']:.2f} | "
               f"{r['pipeline_scenes_per_s']:.1f} | {r['bytes_per_sample'] / 1e3:.1f} | {r['vs_unitraj']:.3f}x | "
               f"{r['read_samples_per_s_0w']:.0f} | {r['read_samples_per_s_2w']:.0f} |")

@@ -35,9 +35,10 @@ from unitraj_awta.data.cache import CacheReader
 from unitraj_awta.data.samples import SampleConfig, build_samples
 
 SHARED = Path(__file__).resolve().parents[2] / "shared" / "data"
-# UniTraj's per-sample preprocessing time measured on this project's machines (issue 6 anchors)
-UNITRAJ_MS = {("womd", "mtr"): 8.5, ("womd", "wayformer"): 20.5,
-              ("scenarionet", "mtr"): 95.0, ("scenarionet", "wayformer"): 95.0}
+# No UniTraj anchor here: these inputs (synthetic exports, the nuScenes-mini scenes) are not the ones
+# UniTraj's figures were measured on. The same-input comparison is `benchmarks/bench_data.py`'s
+# preprocessing rows (UniTraj's 61 nuScenes samples and the real WOMD scenario as ScenarioNet).
+UNITRAJ_MS: dict[tuple[str, str], float] = {}
 
 
 def _dir_bytes(path: Path) -> int:

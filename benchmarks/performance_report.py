@@ -64,12 +64,12 @@ GOALS = [
          _get("samples_per_s_per_core", preset="wayformer"), "samples/s", "-", "-", None),
     Goal("loader", "random reads / s, 0 workers", "data", DATA, _get("read_samples_per_s_0w", preset="wayformer"),
          "samples/s", "-", "-", None),
-    *[Goal("preprocessing", f"{src} reader, {preset} sizes", "readers", READERS,
-           _get(key, source=src, preset=preset), unit, anchor, goal, met)
-      for src, preset in [("womd", "wayformer"), ("womd", "mtr"), ("scenarionet", "wayformer"),
-                          ("scenarionet", "mtr")]
-      for key, unit, anchor, goal, met in [("speedup_vs_unitraj", "x faster", "UniTraj, same machine", ">= 5x",
-                                            lambda v: v >= 5.0)]],
+    *[Goal("preprocessing", f"{label}, {preset} sizes (CPU ms / sample, 1 thread)", "data", DATA,
+           _get("speedup_vs_unitraj", input=name, preset=preset), "x faster",
+           "UniTraj on the same input (source in BENCHMARKS.md)", ">= 5x", lambda v: v >= 5.0)
+      for name, label in [("nuscenes61", "UniTraj's 61 nuScenes samples"),
+                          ("womd_scenarionet", "WOMD scenario as ScenarioNet")]
+      for preset in ("wayformer", "mtr")],
     *[Goal("preprocessing", f"{src} cache / raw bytes, {preset} sizes", "readers", READERS,
            _get("cache_over_raw", source=src, preset=preset), "x raw", "raw files", "<= 0.5x", lambda v: v <= 0.5)
       for src in ("av2", "womd", "scenarionet") for preset in ("wayformer", "mtr")],
