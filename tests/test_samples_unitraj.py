@@ -247,3 +247,19 @@ def test_pedestrians_need_no_motion():
     cfg = dataclasses.replace(SampleConfig(), object_types=("PEDESTRIAN",))
     assert scene.object_type[1] == ObjectType.PEDESTRIAN
     assert [s.track_id for s in build_samples(scene, cfg)[0]] == ["ped"]
+
+
+def test_cache_of_another_rule_is_refused(tmp_path):
+    """Training's cache check sees the new keys: a cache built with our map rule is refused for UniTraj's."""
+    from data_prep.pipeline import run_pipeline
+    from data_prep.synthetic import SyntheticSource
+    from unitraj_awta.data.cache import CacheError, CacheReader
+
+    built = SampleConfig(max_polylines=64, map_selection="resample")
+    run_pipeline(SyntheticSource(2), tmp_path / "c", built, progress=False)
+    assert len(CacheReader(tmp_path / "c", expected_config=built)) > 0
+    with pytest.raises(CacheError, match="map_selection"):
+        CacheReader(tmp_path / "c", expected_config=dataclasses.replace(built, map_selection="box"))
+    old = {k: v for k, v in built.to_dict().items() if k not in ("agent_filter", "map_selection", "break_distance")}
+    with pytest.raises(CacheError, match="agent_filter"):  # a cache from before these keys existed
+        CacheReader(tmp_path / "c", expected_config=old)

@@ -84,6 +84,25 @@ class SampleConfig:
         return cls(**d)
 
 
+class _LazyMapPoints:
+    """Descriptor of `Sample.map_points`: the stored array, else the sample's pieces of its scene map
+    in its frame (`map_to_agent_frame`, as the cache rebuilds them)."""
+
+    def __get__(self, obj, objtype=None):
+        if obj is None:
+            return None  # the field's default
+        value = obj.__dict__.get("_map_points")
+        if value is None and obj.map_source is not None and obj.map_index is not None:
+            src = obj.map_source
+            point_idx, _ = gather_segments(src.offsets, np.asarray(obj.map_index, np.int64))
+            value = map_to_agent_frame(src.points[point_idx], src.center, obj.origin, obj.origin_z)
+            obj.__dict__["_map_points"] = value
+        return value
+
+    def __set__(self, obj, value) -> None:
+        obj.__dict__["_map_points"] = value
+
+
 @dataclass
 class Sample:
     """One agent-centric sample (N agents, agent 0 = the predicted one; M map segments).
@@ -104,7 +123,6 @@ class Sample:
     agent_is_sdc: np.ndarray
     agent_future: np.ndarray
     agent_future_valid: np.ndarray
-    map_points: np.ndarray
     map_offsets: np.ndarray
     map_types: np.ndarray
     object_type: int
@@ -117,6 +135,9 @@ class Sample:
     #: the segments once per scene and `map_index` per sample
     map_source: MapSegments | None = None
     map_index: np.ndarray | None = None
+    #: [Q, 3] agent-frame map points; when not given, computed from `map_source` on first use (the
+    #: cache stores the scene's map once, so building a cache never needs them)
+    map_points: np.ndarray | None = _LazyMapPoints()
 
     @property
     def target(self) -> np.ndarray:
@@ -276,8 +297,8 @@ def build_samples(scene: Scene, cfg: SampleConfig) -> tuple[list[Sample], BuildR
         fut[~vf] = 0.0
 
         keep = np.asarray(keep, np.int64)
-        point_idx, moff = gather_segments(segments.offsets, keep)
-        mpts = map_to_agent_frame(segments.points[point_idx], segments.center, origin, oz)
+        counts = np.diff(segments.offsets)[keep]
+        moff = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
         mtypes = segments.types[keep]
 
         last = int(np.flatnonzero(vf[0])[-1])
@@ -290,7 +311,7 @@ def build_samples(scene: Scene, cfg: SampleConfig) -> tuple[list[Sample], BuildR
             origin=origin,
             agent_states=st, agent_valid=vp, agent_type=scene.object_type[order].astype(np.int8),
             agent_is_sdc=scene.is_sdc[order].astype(bool), agent_future=fut, agent_future_valid=vf,
-            map_points=mpts, map_offsets=moff, map_types=mtypes.astype(np.int8),
+            map_offsets=moff, map_types=mtypes.astype(np.int8),
             object_type=int(scene.object_type[a]), trajectory_type=int(ttype), kalman_difficulty=kd,
             mode_label=int(scene.mode_label[a]) if scene.mode_label is not None else -1,
             origin_z=oz, map_source=segments, map_index=keep.astype(np.int32),
