@@ -84,51 +84,32 @@ def unitraj_ms_per_sample(python: str, unitraj: str, db: Path, repeat: int) -> d
 
 
 def bench_preprocessing(tmp: Path, repeat: int, unitraj_python: str | None, unitraj: str | None) -> list[dict]:
+    """Ours and (when given) UniTraj's passes alternate, so a change of load hits both alike."""
     rows = []
     for name, db in _preprocessing_inputs(tmp).items():
-        measured = unitraj_ms_per_sample(unitraj_python, unitraj, db, repeat) if unitraj_python else None
+        ours: dict[str, list[float]] = {"wayformer": [], "mtr": []}
+        theirs: dict[str, list[float]] = {"wayformer": [], "mtr": []}
+        n_ours, n_theirs = {}, {}
+        for _ in range(repeat):
+            if unitraj_python:
+                got = unitraj_ms_per_sample(unitraj_python, unitraj, db, 1)
+                for preset in theirs:
+                    theirs[preset].append(got[preset]["ms_per_sample"])
+                    n_theirs[preset] = got[preset]["samples"]
+            for preset in ours:
+                ms, n_ours[preset] = ours_ms_per_sample(db, preset, 1)
+                ours[preset].append(ms)
         for preset in ("wayformer", "mtr"):
-            ms, n = ours_ms_per_sample(db, preset, repeat)
-            if measured:
-                anchor, source = measured[preset]["ms_per_sample"], "measured in this run (benchmarks/unitraj_anchor.py)"
-                anchor_samples = measured[preset]["samples"]
+            ms = statistics.median(ours[preset])
+            if unitraj_python:
+                anchor = statistics.median(theirs[preset])
+                source = "measured in this run, passes alternating with ours (benchmarks/unitraj_anchor.py)"
             else:
                 anchor, source = RECORDED_UNITRAJ.get((name, preset), (None, "not recorded for this input"))
-                anchor_samples = None
-            rows.append({"input": name, "preset": preset, "samples": n, "ms_per_sample": ms,
-                         "unitraj_ms_per_sample": anchor, "unitraj_samples": anchor_samples,
-                         "anchor_source": source,
-                         "speedup_vs_unitraj": anchor / ms if anchor else None})
+            rows.append({"input": name, "preset": preset, "samples": n_ours[preset], "ms_per_sample": ms,
+                         "unitraj_ms_per_sample": anchor, "unitraj_samples": n_theirs.get(preset),
+                         "anchor_source": source, "speedup_vs_unitraj": anchor / ms if anchor else None})
     return rows
-
-
-def bench_preset(name: str, scenes: int, tmp: Path) -> dict:
-    cfg = SampleConfig(**PRESETS[name])
-    rng_scenes = [generate_scene(np.random.default_rng([0, i]), i, dense=True) for i in range(scenes)]
-    t0 = time.perf_counter()
-    n_samples = 0
-    for s in rng_scenes:
-        n_samples += len(build_samples(s, cfg)[0])
-    build_s = time.perf_counter() - t0
-    out = tmp / name
-    t0 = time.perf_counter()
-    run_pipeline(SyntheticSource(scenes, dense=True), out, cfg, progress=False)
-    pipeline_s = time.perf_counter() - t0
-    reader = CacheReader(out)
-    per_sample = reader.nbytes() / max(len(reader), 1)
-    ds = SampleDataset(str(out))
-    res = {"preset": name, "scenes": scenes, "samples": n_samples,
-           "samples_per_s_per_core": n_samples / build_s, "ms_per_sample": 1000 * build_s / n_samples,
-           "pipeline_scenes_per_s": scenes / pipeline_s, "bytes_per_sample": per_sample,
-           "vs_unitraj": per_sample / UNITRAJ_BYTES[name]}
-    order = np.random.default_rng(0).permutation(len(ds))
-    for workers in (0, 2):
-        loader = DataLoader(torch.utils.data.Subset(ds, order.tolist()), batch_size=32, num_workers=workers,
-                            collate_fn=collate_samples)
-        t0 = time.perf_counter()
-        n = sum(b.batch_size for b in loader)
-        res[f"read_samples_per_s_{workers}w"] = n / (time.perf_counter() - t0)
-    return res
 
 
 def main() -> None:
