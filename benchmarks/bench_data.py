@@ -129,6 +129,8 @@ def main() -> None:
     if args.only_preprocessing and Path("benchmarks/results/data.json").is_file():
         old = json.loads(Path("benchmarks/results/data.json").read_text())
         rows = [r for r in old.get("rows", []) if "input" not in r]
+        if rows:  # the cache rows keep their date
+            meta["date"] = f"{meta['date']} (cache rows {old.get('meta', {}).get('date', '?')})"
     Path("benchmarks/results/data.json").write_text(json.dumps({"meta": meta, "rows": rows + pre}, indent=2))
     print(f"machine: {meta['machine']}, {meta['date']}")
     print("| input | preset | samples (ours / UniTraj) | ours ms/sample | UniTraj ms/sample | speed-up | anchor |")

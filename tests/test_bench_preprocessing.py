@@ -1,0 +1,22 @@
+"""The preprocessing rows of `benchmarks/bench_data.py` reach the performance report with their anchor."""
+
+from __future__ import annotations
+
+import json
+
+from benchmarks import performance_report
+
+
+def test_report_judges_preprocessing_against_the_same_input(tmp_path):
+    rows = [{"preset": "wayformer", "vs_unitraj": 0.1},  # a cache row first: the report must not take it
+            {"input": "nuscenes61", "preset": "wayformer", "speedup_vs_unitraj": 6.2},
+            {"input": "nuscenes61", "preset": "mtr", "speedup_vs_unitraj": 4.7},
+            {"input": "womd_scenarionet", "preset": "wayformer", "speedup_vs_unitraj": 5.4}]
+    (tmp_path / "data.json").write_text(json.dumps({"meta": {"machine": "cpu-x", "date": "d"}, "rows": rows}))
+    lines = [ln for ln in performance_report.build(tmp_path).splitlines() if ln.startswith("| preprocessing")]
+    way = next(ln for ln in lines if "61 nuScenes samples, wayformer" in ln)
+    mtr = next(ln for ln in lines if "61 nuScenes samples, mtr" in ln)
+    womd_mtr = next(ln for ln in lines if "WOMD scenario as ScenarioNet, mtr" in ln)
+    assert "6.2 x faster" in way and "**yes**" in way
+    assert "4.7 x faster" in mtr and "**no**" in mtr
+    assert "no row" in womd_mtr
