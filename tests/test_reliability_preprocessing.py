@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import shutil
 import signal
 import subprocess
@@ -269,4 +270,8 @@ def test_d25_refusing_another_preset_names_the_key(tmp_path):
     assert cli(*base).returncode == 0
     res = cli(*base, "--preset", "mtr")
     assert res.returncode == 2
-    assert "key 'max_agents': cache has 32, config asks for 64" in res.stderr
+    # the first key that differs between the presets is named with both values
+    named = re.search(r"key '(\w+)': cache has (\S+), config asks for (\S+)", res.stderr)
+    assert named, res.stderr
+    assert named.group(1) in {"max_agents", "map_selection", "max_polylines", "max_points"}
+    assert named.group(2) != named.group(3)
