@@ -119,3 +119,56 @@ def test_nll_only_on_seven_channels_and_non_contiguous_input():
     (g_ref,) = torch.autograd.grad(_gaussian_nll_autograd(base, y, m).sum(), base)
     torch.testing.assert_close(g, g_ref, rtol=1e-10, atol=1e-12)
     assert (g[..., 5:] == 0).all()
+
+
+def test_native_kernel_matches_block_kernel_and_backward_twice(monkeypatch):
+    from unitraj_awta.losses import native, regression
+
+    if native.library(torch.float32) is None:
+        pytest.skip("no C compiler: the PyTorch implementation is the one in use")
+    g = torch.Generator().manual_seed(5)
+    for C, vel in ((5, False), (7, True), (7, False), (8, True)):
+        p = (torch.randn(3, 4, 11, C, generator=g) * 3).requires_grad_()
+        y = torch.randn(3, 1, 11, 4, generator=g) * 3
+        m = torch.rand(3, 1, 11, generator=g) > 0.3
+        w1, w2 = torch.randn(3, 4, generator=g), torch.randn(3, 4, generator=g)
+        outs = {}
+        for name, fn in (("native", regression._NativeGaussianTerms), ("block", regression._FusedGaussianTerms)):
+            nll, v, d = fn.apply(p, y, m, vel, True)
+            loss = (nll * w1).sum() + ((v * w2).sum() if vel else 0)
+            (gp,) = torch.autograd.grad(loss, p)
+            outs[name] = (nll, v, d, gp)
+        for a, b in zip(outs["native"], outs["block"]):
+            torch.testing.assert_close(a, b, rtol=2e-6, atol=1e-5)
+        assert (outs["native"][3][..., 5 if not vel else 7:] == 0).all()
+    p = torch.randn(2, 3, 10, 5, requires_grad=True)
+    loss = gaussian_nll(p, torch.randn(2, 1, 10, 2), torch.ones(2, 1, 10, dtype=torch.bool)).sum()
+    loss.backward(retain_graph=True)
+    first = p.grad.clone()
+    loss.backward()  # a second backward through the same graph gives the same gradient again
+    torch.testing.assert_close(p.grad, 2 * first)
+    # disabled by the environment: the PyTorch implementation, same values
+    monkeypatch.setenv("UNITRAJ_AWTA_NATIVE", "0")
+    assert not regression._native_ok(p)
+
+
+def test_native_kernel_is_used_and_threads_give_the_same_numbers():
+    from unitraj_awta.losses import native, regression
+
+    if native.library(torch.float32) is None:
+        pytest.skip("no C compiler")
+    p = (torch.randn(64, 24, 60, 7) * 3).requires_grad_()  # 92k steps: split across threads
+    y, m = torch.randn(64, 1, 60, 4), torch.rand(64, 1, 60) > 0.2
+    assert regression._native_ok(p) and 64 * 24 * 60 >= native.PARALLEL_MIN_STEPS
+    saved = torch.get_num_threads()
+    res = []
+    try:
+        for n in (1, 2):
+            torch.set_num_threads(n)
+            nll, vel, _ = gaussian_terms(p, y, m, velocity=True)
+            (gp,) = torch.autograd.grad(nll.sum() + 0.5 * vel.sum(), p)
+            res.append((nll, vel, gp))
+    finally:
+        torch.set_num_threads(saved)
+    for a, b in zip(*res):
+        assert torch.equal(a, b)

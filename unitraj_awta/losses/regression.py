@@ -13,6 +13,8 @@ from __future__ import annotations
 import torch
 from torch.autograd.function import once_differentiable
 
+from unitraj_awta.losses import native
+
 Tensor = torch.Tensor
 
 LOG_STD_MIN, LOG_STD_MAX = -1.609, 5.0  # sigma in [0.2, 148] m
@@ -79,7 +81,8 @@ def gaussian_terms(pred: Tensor, target: Tensor, mask: Tensor, *, velocity: bool
     if target.dtype != pred.dtype:
         target = target.to(pred.dtype)
     if _fusable(pred, target, mask):
-        nll, vel, dist = _FusedGaussianTerms.apply(pred, target, mask, velocity, distance)
+        fn = _NativeGaussianTerms if _native_ok(pred) else _FusedGaussianTerms
+        nll, vel, dist = fn.apply(pred, target, mask, velocity, distance)
         return nll, vel if velocity else None, dist if distance else None
     # fallback (a target that needs gradients, or a mask / target wider than pred): plain autograd
     nll = _gaussian_nll_autograd(pred, target, mask)
@@ -115,84 +118,238 @@ def _gaussian_nll_autograd(pred: Tensor, target: Tensor, mask: Tensor) -> Tensor
     return _masked_sum(nll, mask)
 
 
-class _FusedGaussianTerms(torch.autograd.Function):
-    """Gaussian NLL (+ velocity L1, + detached L2 sum) over valid steps, with a hand-written backward.
+def _native_ok(pred: Tensor) -> bool:
+    """The compiled CPU kernel takes float32 / float64 CPU tensors with at most 2 leading dimensions."""
+    return (pred.device.type == "cpu" and pred.dtype in (torch.float32, torch.float64) and 2 <= pred.dim() <= 4
+            and native.library(pred.dtype) is not None)
 
-    Why: through autograd the NLL is ~50 elementwise kernels, many on strided channel views (slow on CPU),
-    and every channel slice adds a full-size zero-filled gradient. Here the channels are de-interleaved
-    once into a channel-first copy, the work runs on contiguous [..., T] tensors mostly in place, and the
-    backward writes the channel gradients into one channel-first buffer that is interleaved back into
-    the [..., T, C] gradient with a single copy.
 
-    Derivatives, with z = (y - mu) / sigma, s = 1 - r^2, Q = zx^2 + zy^2 - 2 r zx zy, H = g m / s and
-    U = (r zy - zx) H, V = (r zx - zy) H:
-        dL/dmu_x = U / sigma_x      dL/dlog_sigma_x = g + zx U      dL/dr = (r (Q / s - 1) - zx zy) H
-    (symmetric in y), zero where a clip is active (as torch.clamp); dVEL/dv_hat = sign(v_hat - v) g_vel.
+class _NativeGaussianTerms(torch.autograd.Function):
+    """`_FusedGaussianTerms` as one compiled loop (`unitraj_awta/losses/native/gaussian_terms.c`).
+
+    Forward reads each hypothesis' T steps once, de-interleaves them into a small buffer, computes the
+    NLL, the velocity L1 and the distance sums with the per-step gradient of every channel (for an
+    upstream gradient of 1) in one vectorised pass, and writes that unit gradient interleaved, [..., T, C].
+    Backward is one pass: the unit gradient times each hypothesis' upstream gradient. The predictions are
+    read once and the gradient written once, plus one pass over the saved unit gradient.
     """
 
     @staticmethod
     def forward(ctx, pred: Tensor, target: Tensor, mask: Tensor, velocity: bool, distance: bool):
-        lead = pred.shape[:-1]
-        n_ch = 7 if velocity else 5
+        shape = pred.shape
+        T, C = shape[-2], shape[-1]
+        p = pred.detach().contiguous().reshape((1,) * (4 - pred.dim()) + tuple(shape))  # [A, S, T, C]
+        A, S = p.shape[0], p.shape[1]
+        t_ch = 4 if velocity else 2
+        tgt = target[..., :t_ch]
+        tgt = tgt.reshape((1,) * (4 - tgt.dim()) + tuple(tgt.shape)).expand(A, S, T, t_ch)
+        m = mask.to(pred.dtype)
+        m = m.reshape((1,) * (3 - m.dim()) + tuple(m.shape)).expand(A, S, T)
         opts = {"dtype": pred.dtype, "device": pred.device}
-        x = torch.empty((n_ch, *lead), **opts)
-        x.copy_(pred.detach()[..., :n_ch].movedim(-1, 0))  # the one strided read of pred
-        m = mask.to(x.dtype)  # float masks and keeps: bool operands take slow kernels on CPU
-        tgt = target[..., 0:2].movedim(-1, 0)  # [2, ..., T] (x, y), broadcast over the hypotheses
-        # (x, y) pairs are processed as one [2, ..., T] slab: half the kernels
-        ls, rr = x[2:4], x[4]
-        ab = ls.clamp(LOG_STD_MIN, LOG_STD_MAX)  # log sigma_x, log sigma_y
-        r = rr.clamp(-RHO_LIMIT, RHO_LIMIT)
-        keep = torch.empty((3, *lead), **opts)  # 1 where the clamp is the identity (gradient passes)
-        torch.eq(ab, ls, out=keep[0:2])
-        torch.eq(r, rr, out=keep[2])
-        nll = ab[0] + ab[1]
-        e = ab.neg_().exp_()  # 1 / sigma, in the buffer of ab
-        z = torch.sub(tgt, x[0:2], out=x[0:2])  # y - mu, in the buffer of mu
-        sq = z * z
-        dist = torch.add(sq[0], sq[1]).sqrt_().mul_(m).sum(dim=-1) if distance else None
-        z.mul_(e)  # (y - mu) / sigma
-        s = torch.addcmul(torch.ones((), **opts), r, r, value=-1.0)
-        inv_s = s.reciprocal()
-        zxzy = z[0] * z[1]
-        torch.mul(z, z, out=sq)
-        quad = torch.add(sq[0], sq[1]).addcmul_(r, zxzy, value=-2.0)
-        nll.add_(s.log_(), alpha=0.5).addcmul_(quad, inv_s, value=0.5)
-        nll_sum = nll.mul_(m).sum(dim=-1)
-        vel_sum = sign_v = None
-        if velocity:
-            dv = x[5:7].sub_(target[..., 2:4].movedim(-1, 0))  # [2, ..., T], v_hat - v
-            sign_v = dv.sign()
-            vel_sum = torch.add(*dv.abs_()).mul_(m).sum(dim=-1)
-        ctx.save_for_backward(m, e, z, r, inv_s, zxzy, quad, keep, sign_v)
-        ctx.shape, ctx.velocity = pred.shape, velocity
-        empty = nll_sum.new_zeros(())
+        nll = torch.empty((A, S), **opts)
+        vel = torch.empty((A, S), **opts) if velocity else None
+        dist = torch.empty((A, S), **opts) if distance else None
+        unit = torch.empty((A, S, T, C), **opts)
+        lib = native.library(pred.dtype)
+        ptr = (lambda x: None if x is None else x.data_ptr())
+        ts, ms = tgt.stride(), m.stride()
+
+        def run(a0: int, a1: int) -> None:
+            lib.gaussian_forward(p.data_ptr(), S, T, C, tgt.data_ptr(), ts[0], ts[1], ts[2], ts[3],
+                                 m.data_ptr(), ms[0], ms[1], ms[2], int(velocity), a0, a1,
+                                 nll.data_ptr(), ptr(vel), ptr(dist), unit.data_ptr())
+
+        native.run_split(run, A, S * T)
+        ctx.save_for_backward(unit)
+        ctx.shape, ctx.velocity = shape, velocity
+        lead = shape[:-2]
+        empty = nll.new_zeros(())
+        outs = (nll.reshape(lead), empty if vel is None else vel.reshape(lead),
+                empty if dist is None else dist.reshape(lead))
         if dist is not None:
-            ctx.mark_non_differentiable(dist)
-        return nll_sum, empty if vel_sum is None else vel_sum, empty if dist is None else dist
+            ctx.mark_non_differentiable(outs[2])
+        return outs
 
     @staticmethod
     @once_differentiable
     def backward(ctx, g_nll: Tensor, g_vel: Tensor, g_dist: Tensor):
-        m, e, z, r, inv_s, zxzy, quad, keep, sign_v = ctx.saved_tensors
-        shape = ctx.shape
-        n_ch = 7 if ctx.velocity else 5
-        G = g_nll[..., None] * m  # upstream gradient per valid step
-        Hn = (G * inv_s).neg_()  # -H
-        UV = torch.addcmul(z, r, z.flip(0), value=-1.0).mul_(Hn)  # [U, V] = [(r zy - zx) H, (r zx - zy) H]
-        cf = torch.empty((n_ch, *shape[:-1]), dtype=G.dtype, device=G.device)  # channel-first gradient
-        torch.mul(UV, e, out=cf[0:2])
-        torch.addcmul(G, z, UV, out=cf[2:4])
-        g_r = torch.mul(quad, inv_s, out=cf[4]).sub_(1.0).mul_(r)  # r (Q / s - 1)
-        torch.sub(zxzy, g_r, out=g_r).mul_(Hn)  # (r (Q / s - 1) - zx zy) H
-        cf[2:5].mul_(keep)  # zero where a clip is active
-        if ctx.velocity:
-            torch.mul(sign_v, g_vel[..., None] * m, out=cf[5:7])
-        grad = torch.empty(shape, dtype=G.dtype, device=G.device)
-        grad[..., :n_ch].copy_(cf.movedim(0, -1))  # the one interleaving write
-        if shape[-1] > n_ch:
-            grad[..., n_ch:].zero_()
-        return grad, None, None, None, None
+        (unit,) = ctx.saved_tensors
+        A, S, T, C = unit.shape
+        lib = native.library(unit.dtype)
+        gn = g_nll.to(unit.dtype).expand(ctx.shape[:-2]).contiguous()
+        gv = g_vel.to(unit.dtype).expand(ctx.shape[:-2]).contiguous() if ctx.velocity else None
+        grad = torch.empty_like(unit)  # not in place: gradcheck and retain_graph backward more than once
+
+        def run(r0: int, r1: int) -> None:
+            lib.gaussian_backward(unit.data_ptr(), T, C, gn.data_ptr(), None if gv is None else gv.data_ptr(),
+                                  r0, r1, grad.data_ptr())
+
+        native.run_split(run, A * S, T)
+        return grad.view(ctx.shape), None, None, None, None
+
+
+#: Elements (steps x hypotheses) per block of the fused kernel: its ~20 block-sized buffers stay in a
+#: core's L2 cache (~2 MiB here), where an elementwise pass runs ~4x faster than from main memory.
+BLOCK_ELEMENTS = 131072
+
+
+def _exact_matmul(x: Tensor) -> bool:
+    """Whether an identity matmul reproduces `x` bit for bit: CPU at full fp32 precision (TF32 / bf16
+    matmul modes would round), and only finite values (0 * inf = nan would spread to other channels)."""
+    return x.device.type == "cpu" and (x.dtype == torch.float64 or torch.get_float32_matmul_precision() == "highest")
+
+
+def _channels_first(x: Tensor, eye: Tensor | None, out: Tensor) -> Tensor:
+    """[n, C] -> its first ``out.shape[0]`` channels as [c, n] in `out`.
+
+    On the CPU a transposing copy with a 5- or 7-wide inner dimension is slow (~7 ns per float); the
+    same transposition as a product with the identity runs in the BLAS kernel's packing at ~2 ns.
+    """
+    if eye is not None:
+        return torch.mm(eye, x.t(), out=out)
+    return out.copy_(x[:, : out.shape[0]].t())
+
+
+def _channels_last(cf: Tensor, eye: Tensor | None, out: Tensor) -> Tensor:
+    """[c, n] -> [n, C] in `out` (channels beyond c zero)."""
+    if eye is not None:
+        return torch.mm(cf.t(), eye, out=out)
+    out[:, : cf.shape[0]].copy_(cf.t())
+    if out.shape[1] > cf.shape[0]:
+        out[:, cf.shape[0]:].zero_()
+    return out
+
+
+class _FusedGaussianTerms(torch.autograd.Function):
+    """Gaussian NLL (+ velocity L1, + detached L2 sum) over valid steps, with a hand-written backward.
+
+    Why: through autograd the NLL is ~50 elementwise kernels over [..., T] tensors, each a trip through
+    main memory, plus full-size zero-filled gradients of the channel slices. Here the work runs block by
+    block over the first dimension (`BLOCK_ELEMENTS` steps a block) so every intermediate stays in cache:
+    a block is de-interleaved into channel-first form once, the value terms and the per-step gradient of
+    every channel (for an upstream gradient of 1) are computed from the same intermediates while they are
+    in cache, and the gradient is kept channel-first. Backward only scales each row by its upstream
+    gradient and interleaves it back: pred is read once and its gradient written once.
+
+    Derivatives, with z = (y - mu) / sigma, s = 1 - r^2, Q = zx^2 + zy^2 - 2 r zx zy, H = m / s and
+    U = (r zy - zx) H, V = (r zx - zy) H:
+        dL/dmu_x = U / sigma_x      dL/dlog_sigma_x = m + zx U      dL/dr = (r (Q / s - 1) - zx zy) H
+    (symmetric in y), zero where a clip is active (as torch.clamp); dVEL/dv_hat = sign(v_hat - v) m.
+    """
+
+    @staticmethod
+    def forward(ctx, pred: Tensor, target: Tensor, mask: Tensor, velocity: bool, distance: bool):
+        shape = pred.shape
+        C, T = shape[-1], shape[-2]
+        n_ch, t_ch = (7, 4) if velocity else (5, 2)
+        opts = {"dtype": pred.dtype, "device": pred.device}
+        p = pred.detach()
+        p = p if p.dim() >= 3 else p.reshape(1, *shape)
+        tgt = target[..., :t_ch]
+        tgt = tgt.reshape((1,) * (p.dim() - tgt.dim()) + tuple(tgt.shape))
+        m = mask.to(pred.dtype).reshape((1,) * (p.dim() - 1 - mask.dim()) + tuple(mask.shape))
+        p = p.contiguous()
+        lead = p.shape[:-1]  # [R, ..., T]
+        R = lead[0]
+        row = p[0].numel() // C  # steps of one row of the first dimension
+        rows = max(1, min(R, BLOCK_ELEMENTS // max(row, 1)))
+        out_shape = lead[:-1]
+        nll_sum = torch.empty(out_shape, **opts)
+        vel_sum = torch.empty(out_shape, **opts) if velocity else None
+        dist = torch.empty(out_shape, **opts) if distance else None
+        grad_cf = torch.empty((n_ch, R * row), **opts)  # per-step gradient for an upstream gradient of 1
+        exact = _exact_matmul(p)
+        eye_p = torch.eye(C, **opts)[:n_ch] if exact else None
+        eye_t = torch.eye(tgt.shape[-1], **opts)[:t_ch] if exact else None
+        n_full = rows * row
+        # block workspaces, reused by every block (out= keeps them allocated once)
+        ws = {k: torch.empty((c, n_full), **opts) for k, c in
+              (("x", n_ch), ("e", 2), ("z", 2), ("sq", 2), ("uv", 2), ("keep", 3))}
+        wn = {k: torch.empty(n_full, **opts) for k in ("r", "s", "inv", "zz", "q", "h", "t")}
+        ws_t = torch.empty((t_ch, rows * (tgt[0].numel() // tgt.shape[-1])), **opts)
+        with torch.no_grad():
+            for b0 in range(0, R, rows):
+                b1 = min(R, b0 + rows)
+                nb = b1 - b0
+                n = nb * row
+                blk = (n_ch, nb, *lead[1:])
+                x = _channels_first(p[b0:b1].reshape(n, C), eye_p, ws["x"][:, :n]).view(blk)
+                tb = tgt[b0:b1] if tgt.shape[0] == R else tgt
+                tn = tb.numel() // tb.shape[-1]
+                tc = _channels_first(tb.reshape(tn, tb.shape[-1]), eye_t, ws_t[:, :tn]).view(t_ch, *tb.shape[:-1])
+                mb = m[b0:b1] if m.shape[0] == R else m
+                sl = (slice(None), slice(0, n))
+                e, z, sq, uv, keep = (ws[k][sl].view(c, *blk[1:]) for k, c in
+                                      (("e", 2), ("z", 2), ("sq", 2), ("uv", 2), ("keep", 3)))
+                r, s, inv, zz, q, h, t = (wn[k][:n].view(blk[1:]) for k in ("r", "s", "inv", "zz", "q", "h", "t"))
+                ls = x[2:4]
+                torch.clamp(ls, LOG_STD_MIN, LOG_STD_MAX, out=e)  # log sigma (clipped), then 1 / sigma below
+                torch.eq(e, ls, out=keep[0:2])  # 1 where the clip is the identity (the gradient passes)
+                torch.clamp(x[4], -RHO_LIMIT, RHO_LIMIT, out=r)
+                torch.eq(r, x[4], out=keep[2])
+                torch.add(e[0], e[1], out=t)  # log sigma_x + log sigma_y
+                e.neg_().exp_()
+                torch.sub(tc[0:2], x[0:2], out=z)  # y - mu
+                if distance:
+                    torch.mul(z, z, out=sq)
+                    torch.add(sq[0], sq[1], out=q).sqrt_().mul_(mb)
+                    torch.sum(q, dim=-1, out=dist[b0:b1])
+                z.mul_(e)  # (y - mu) / sigma
+                torch.addcmul(torch.ones((), **opts), r, r, value=-1.0, out=s)  # 1 - r^2
+                torch.reciprocal(s, out=inv)
+                torch.mul(z[0], z[1], out=zz)
+                torch.mul(z, z, out=sq)
+                torch.add(sq[0], sq[1], out=q).addcmul_(r, zz, value=-2.0)  # Q
+                t.add_(s.log_(), alpha=0.5).addcmul_(q, inv, value=0.5).mul_(mb)
+                torch.sum(t, dim=-1, out=nll_sum[b0:b1])
+                # gradient of every channel for an upstream gradient of 1, written channel-first
+                gb = grad_cf[:, b0 * row: b1 * row].view(blk)
+                torch.mul(inv, mb, out=h)  # H
+                torch.mul(z.flip(0), r, out=uv).sub_(z).mul_(h)  # [U, V]
+                torch.mul(uv, e, out=gb[0:2])
+                torch.addcmul(mb.expand_as(h), z, uv, out=gb[2:4])
+                g_r = torch.mul(q, inv, out=gb[4]).sub_(1.0).mul_(r)  # r (Q / s - 1)
+                torch.sub(g_r, zz, out=g_r).mul_(h)
+                gb[2:5].mul_(keep)
+                if velocity:
+                    dv = torch.sub(x[5:7], tc[2:4], out=x[5:7])  # v_hat - v
+                    torch.sign(dv, out=gb[5:7]).mul_(mb)
+                    torch.add(*dv.abs_(), out=t).mul_(mb)
+                    torch.sum(t, dim=-1, out=vel_sum[b0:b1])
+        ctx.save_for_backward(grad_cf)
+        ctx.shape, ctx.velocity, ctx.rows, ctx.row, ctx.exact = shape, velocity, rows, row, exact
+        nll_sum = nll_sum.reshape(shape[:-2])
+        empty = nll_sum.new_zeros(())
+        vel_out = empty if vel_sum is None else vel_sum.reshape(shape[:-2])
+        dist_out = empty if dist is None else dist.reshape(shape[:-2])
+        if dist is not None:
+            ctx.mark_non_differentiable(dist_out)
+        return nll_sum, vel_out, dist_out
+
+    @staticmethod
+    @once_differentiable
+    def backward(ctx, g_nll: Tensor, g_vel: Tensor, g_dist: Tensor):
+        (grad_cf,) = ctx.saved_tensors
+        shape, rows, row = ctx.shape, ctx.rows, ctx.row
+        C = shape[-1]
+        n_ch = grad_cf.shape[0]
+        steps = row // shape[-2]  # upstream entries per row of the first dimension
+        g_nll = g_nll.reshape(-1, 1)
+        g_vel = g_vel.reshape(-1, 1) if ctx.velocity else None
+        grad = torch.empty((grad_cf.shape[1], C), dtype=grad_cf.dtype, device=grad_cf.device)
+        eye = torch.eye(C, dtype=grad_cf.dtype, device=grad_cf.device)[:n_ch] if ctx.exact else None
+        R = grad_cf.shape[1] // row
+        scaled = torch.empty((n_ch, rows * row), dtype=grad_cf.dtype, device=grad_cf.device)
+        for b0 in range(0, R, rows):
+            b1 = min(R, b0 + rows)
+            n = (b1 - b0) * row
+            gb = grad_cf[:, b0 * row: b1 * row].view(n_ch, -1, shape[-2])  # [c, rows x steps, T]
+            sb = scaled[:, :n].view_as(gb)
+            torch.mul(gb[0:5], g_nll[b0 * steps: b1 * steps], out=sb[0:5])
+            if g_vel is not None:
+                torch.mul(gb[5:7], g_vel[b0 * steps: b1 * steps], out=sb[5:7])
+            _channels_last(scaled[:, :n], eye, grad[b0 * row: b1 * row])
+        return grad.view(shape), None, None, None, None
 
 
 def l2(pred_pos: Tensor, target: Tensor, mask: Tensor, squared: bool = False) -> Tensor:
