@@ -133,8 +133,11 @@ def test_native_kernel_matches_block_kernel_and_backward_twice(monkeypatch):
         m = torch.rand(3, 1, 11, generator=g) > 0.3
         w1, w2 = torch.randn(3, 4, generator=g), torch.randn(3, 4, generator=g)
         outs = {}
-        for name, fn in (("native", regression._NativeGaussianTerms), ("block", regression._FusedGaussianTerms)):
-            nll, v, d = fn.apply(p, y, m, vel, True)
+        for name in ("native", "block"):
+            if name == "native":
+                nll, v, d = (x if x.dim() == 0 else x[0] for x in regression._NativeGaussianTerms.apply(y, m, vel, True, p))
+            else:
+                nll, v, d = regression._FusedGaussianTerms.apply(p, y, m, vel, True)
             loss = (nll * w1).sum() + ((v * w2).sum() if vel else 0)
             (gp,) = torch.autograd.grad(loss, p)
             outs[name] = (nll, v, d, gp)

@@ -18,7 +18,14 @@ from torch import nn
 
 from unitraj_awta.data.batch import Batch
 from unitraj_awta.losses import schedules
-from unitraj_awta.losses.regression import gaussian_nll, gaussian_terms, l2, mean_l2_distance, velocity_l1
+from unitraj_awta.losses.regression import (
+    gaussian_nll,
+    gaussian_terms,
+    gaussian_terms_layers,
+    l2,
+    mean_l2_distance,
+    velocity_l1,
+)
 from unitraj_awta.losses.schedules import Progress
 from unitraj_awta.losses.weighting import METHODS, hypothesis_weights
 from unitraj_awta.models.prediction import Prediction
@@ -147,14 +154,17 @@ class MultiHypothesisLoss(nn.Module):
             return {"top_n": schedules.ewta_top_n(progress, num_modes, stage_epochs=self.stage_epochs, unit=unit)}
         return {"depth": schedules.dac_depth(progress, num_modes, stage_epochs=self.stage_epochs, unit=unit)}
 
-    def _terms(self, trajs: Tensor, target: Tensor, mask: Tensor, velocity: bool,
+    def _terms(self, layers: list[Tensor], target: Tensor, mask: Tensor, velocity: bool,
                distance: bool) -> tuple[Tensor, Tensor | None, Tensor | None]:
-        """Per-hypothesis regression [B, K], velocity L1 [B, K] (or None) and, when `distance` and the
-        fused NLL runs, the detached ADE numerator [B, K]; trajs [B, K, T, C], target [B, 1, T, 4]."""
+        """Per-hypothesis regression [L, B, K], velocity L1 [L, B, K] (or None) and, when `distance` and the
+        fused NLL runs, the detached ADE numerator [L, B, K]; layers: L x [B, K, T, C], target [B, 1, T, 4].
+        All layers in one call of the fused kernel (they share target and mask)."""
         if self.regression == "nll":
-            return gaussian_terms(trajs, target, mask, velocity=velocity, distance=distance)
-        reg = l2(trajs, target, mask, squared=self.regression == "squared_l2")
-        return reg, velocity_l1(trajs[..., 5:7], target[..., 2:4], mask) if velocity else None, None
+            return gaussian_terms_layers(layers, target, mask, velocity=velocity, distance=distance)
+        squared = self.regression == "squared_l2"
+        reg = torch.stack([l2(t, target, mask, squared=squared) for t in layers])
+        vel = torch.stack([velocity_l1(t[..., 5:7], target[..., 2:4], mask) for t in layers]) if velocity else None
+        return reg, vel, None
 
     def forward(self, pred: Prediction, batch: Batch,
                 progress: Progress | None = None) -> tuple[Tensor, dict[str, Tensor | float]]:
@@ -182,34 +192,30 @@ class MultiHypothesisLoss(nn.Module):
         count = steps.clamp_min(1).to(target.dtype)
         use_vel = C >= 7 and self.vel_weight > 0 and target.shape[-1] >= 4
 
-        def weigh(trajs: Tensor, l2_sum: Tensor | None) -> tuple[Tensor, Tensor]:
-            if l2_sum is not None:  # ADE from the fused pass (same value as assignment_distance("ade"))
-                dist = l2_sum / count
-            else:
-                dist = assignment_distance(self.assign, trajs, batch, pred.anchors)
-            q = hypothesis_weights(self.method, dist, temperature=sched.get("temperature"), eps=self.eps,
-                                   top_n=sched.get("top_n"), depth=sched.get("depth"))
-            return q, dist.argmin(dim=-1)  # k*: ties to the first index
+        def valid_sum(x: Tensor) -> Tensor:  # [L, B] -> scalar sum over the layers and the valid samples
+            return torch.where(valid, x, x.new_zeros(())).sum()
 
-        def valid_mean(x: Tensor) -> Tensor:  # [B] -> scalar mean over the valid samples
-            return torch.where(valid, x, x.new_zeros(())).sum() / n_valid
-
-        reg = cls = vel = torch.zeros((), device=target.device)
-        q = winner = last_winner = None
-        for trajs, logits in zip(reversed(layer_trajs), reversed(layer_logits)):  # last layer first
-            trajs = trajs.float()
-            need_q = q is None or not self.use_last
-            reg_k, vel_k, l2_sum = self._terms(trajs, tgt, tmask, use_vel, need_q and self.assign == "ade")
-            if need_q:
-                q, winner = weigh(trajs, l2_sum)
-                last_winner = winner if last_winner is None else last_winner
-            reg = reg + valid_mean((q * reg_k).sum(dim=-1))
-            if vel_k is not None:
-                vel = vel + valid_mean((q * vel_k).sum(dim=-1))
-            ce = F.cross_entropy(logits.float(), winner, reduction="none")
-            ce = torch.where(valid, ce, ce.new_zeros(())).sum()
-            cls = cls + (ce / n_valid if self.cls_reduction == "mean" else ce)
+        # all layers in one batched computation; q and k* from the last layer (use_last) or each its own
         n_layers = len(layer_trajs)
+        trajs_l = [t.float() for t in layer_trajs]
+        fused_ade = self.assign == "ade" and self.regression == "nll"
+        reg_k, vel_k, l2_sum = self._terms(trajs_l, tgt, tmask, use_vel, fused_ade)  # [L, B, K]
+        q_layers = [n_layers - 1] if self.use_last else list(range(n_layers))
+        if l2_sum is not None:  # ADE from the fused pass (same value as assignment_distance("ade"))
+            dist = l2_sum[q_layers] / count
+        else:
+            dist = torch.stack([assignment_distance(self.assign, trajs_l[i], batch, pred.anchors) for i in q_layers])
+        n_q = len(q_layers)
+        q = hypothesis_weights(self.method, dist.reshape(n_q * B, K), temperature=sched.get("temperature"),
+                               eps=self.eps, top_n=sched.get("top_n"), depth=sched.get("depth")).view(n_q, B, K)
+        winner = dist.argmin(dim=-1)  # [n_q, B] k*: ties to the first index
+        last_winner = winner[-1]
+        reg = valid_sum((q * reg_k).sum(dim=-1)) / n_valid
+        vel = valid_sum((q * vel_k).sum(dim=-1)) / n_valid if vel_k is not None else reg.new_zeros(())
+        logits = torch.stack([lg.float() for lg in layer_logits])  # [L, B, K]
+        ce = F.cross_entropy(logits.reshape(n_layers * B, K), winner.expand(n_layers, B).reshape(-1),
+                             reduction="none").view(n_layers, B)
+        cls = valid_sum(ce) / (n_valid if self.cls_reduction == "mean" else 1.0)
         reg, cls, vel = reg / n_layers, cls / n_layers, vel / n_layers
         loss = self.reg_weight * reg + self.cls_weight * cls
         parts: dict[str, Tensor | float] = {"reg": reg.detach(), "cls": cls.detach()}

@@ -10,6 +10,8 @@ inputs. The Gaussian NLL runs through a fused autograd Function (hand-written ba
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import torch
 from torch.autograd.function import once_differentiable
 
@@ -81,8 +83,11 @@ def gaussian_terms(pred: Tensor, target: Tensor, mask: Tensor, *, velocity: bool
     if target.dtype != pred.dtype:
         target = target.to(pred.dtype)
     if _fusable(pred, target, mask):
-        fn = _NativeGaussianTerms if _native_ok(pred) else _FusedGaussianTerms
-        nll, vel, dist = fn.apply(pred, target, mask, velocity, distance)
+        if _native_ok(pred):
+            nll, vel, dist = (x if x.dim() == 0 else x[0]
+                              for x in _NativeGaussianTerms.apply(target, mask, velocity, distance, pred))
+        else:
+            nll, vel, dist = _FusedGaussianTerms.apply(pred, target, mask, velocity, distance)
         return nll, vel if velocity else None, dist if distance else None
     # fallback (a target that needs gradients, or a mask / target wider than pred): plain autograd
     nll = _gaussian_nll_autograd(pred, target, mask)
@@ -125,67 +130,101 @@ def _native_ok(pred: Tensor) -> bool:
 
 
 class _NativeGaussianTerms(torch.autograd.Function):
-    """`_FusedGaussianTerms` as one compiled loop (`unitraj_awta/losses/native/gaussian_terms.c`).
+    """`_FusedGaussianTerms` as one compiled loop (`unitraj_awta/losses/native/gaussian_terms.c`), over
+    one or several same-shaped predictions (e.g. MTR's decoder layers) in one call.
 
     Forward reads each hypothesis' T steps once, de-interleaves them into a small buffer, computes the
     NLL, the velocity L1 and the distance sums with the per-step gradient of every channel (for an
     upstream gradient of 1) in one vectorised pass, and writes that unit gradient interleaved, [..., T, C].
     Backward is one pass: the unit gradient times each hypothesis' upstream gradient. The predictions are
     read once and the gradient written once, plus one pass over the saved unit gradient.
+    Outputs are stacked over the predictions: [L, ...].
     """
 
     @staticmethod
-    def forward(ctx, pred: Tensor, target: Tensor, mask: Tensor, velocity: bool, distance: bool):
-        shape = pred.shape
+    def forward(ctx, target: Tensor, mask: Tensor, velocity: bool, distance: bool, *preds: Tensor):
+        shape = preds[0].shape
         T, C = shape[-2], shape[-1]
-        p = pred.detach().contiguous().reshape((1,) * (4 - pred.dim()) + tuple(shape))  # [A, S, T, C]
-        A, S = p.shape[0], p.shape[1]
+        L = len(preds)
+        pad = (1,) * (4 - len(shape))
+        A, S = (pad + tuple(shape))[0:2]  # [A, S, T, C]
         t_ch = 4 if velocity else 2
         tgt = target[..., :t_ch]
         tgt = tgt.reshape((1,) * (4 - tgt.dim()) + tuple(tgt.shape)).expand(A, S, T, t_ch)
-        m = mask.to(pred.dtype)
+        m = mask.to(preds[0].dtype)
         m = m.reshape((1,) * (3 - m.dim()) + tuple(m.shape)).expand(A, S, T)
-        opts = {"dtype": pred.dtype, "device": pred.device}
-        nll = torch.empty((A, S), **opts)
-        vel = torch.empty((A, S), **opts) if velocity else None
-        dist = torch.empty((A, S), **opts) if distance else None
-        unit = torch.empty((A, S, T, C), **opts)
-        lib = native.library(pred.dtype)
-        ptr = (lambda x: None if x is None else x.data_ptr())
+        opts = {"dtype": preds[0].dtype, "device": preds[0].device}
+        nll = torch.empty((L, A, S), **opts)
+        vel = torch.empty((L, A, S), **opts) if velocity else None
+        dist = torch.empty((L, A, S), **opts) if distance else None
+        units = []
+        lib = native.library(preds[0].dtype)
         ts, ms = tgt.stride(), m.stride()
+        for li, pred in enumerate(preds):
+            p = pred.detach().contiguous()
+            unit = torch.empty((A, S, T, C), **opts)
+            outs = [None if x is None else x[li].data_ptr() for x in (nll, vel, dist)]
 
-        def run(a0: int, a1: int) -> None:
-            lib.gaussian_forward(p.data_ptr(), S, T, C, tgt.data_ptr(), ts[0], ts[1], ts[2], ts[3],
-                                 m.data_ptr(), ms[0], ms[1], ms[2], int(velocity), a0, a1,
-                                 nll.data_ptr(), ptr(vel), ptr(dist), unit.data_ptr())
+            def run(a0: int, a1: int, p=p, unit=unit, outs=outs) -> None:
+                lib.gaussian_forward(p.data_ptr(), S, T, C, tgt.data_ptr(), ts[0], ts[1], ts[2], ts[3],
+                                     m.data_ptr(), ms[0], ms[1], ms[2], int(velocity), a0, a1,
+                                     *outs, unit.data_ptr())
 
-        native.run_split(run, A, S * T)
-        ctx.save_for_backward(unit)
+            native.run_split(run, A, S * T)
+            units.append(unit)
+        ctx.save_for_backward(*units)
         ctx.shape, ctx.velocity = shape, velocity
-        lead = shape[:-2]
+        lead = (L, *shape[:-2])
         empty = nll.new_zeros(())
-        outs = (nll.reshape(lead), empty if vel is None else vel.reshape(lead),
-                empty if dist is None else dist.reshape(lead))
+        res = (nll.reshape(lead), empty if vel is None else vel.reshape(lead),
+               empty if dist is None else dist.reshape(lead))
         if dist is not None:
-            ctx.mark_non_differentiable(outs[2])
-        return outs
+            ctx.mark_non_differentiable(res[2])
+        return res
 
     @staticmethod
     @once_differentiable
     def backward(ctx, g_nll: Tensor, g_vel: Tensor, g_dist: Tensor):
-        (unit,) = ctx.saved_tensors
-        A, S, T, C = unit.shape
-        lib = native.library(unit.dtype)
-        gn = g_nll.to(unit.dtype).expand(ctx.shape[:-2]).contiguous()
-        gv = g_vel.to(unit.dtype).expand(ctx.shape[:-2]).contiguous() if ctx.velocity else None
-        grad = torch.empty_like(unit)  # not in place: gradcheck and retain_graph backward more than once
+        units = ctx.saved_tensors
+        A, S, T, C = units[0].shape
+        L = len(units)
+        lib = native.library(units[0].dtype)
+        lead = (L, A * S)
+        gn = g_nll.to(units[0].dtype).expand(L, *ctx.shape[:-2]).reshape(lead).contiguous()
+        gv = g_vel.to(units[0].dtype).expand(L, *ctx.shape[:-2]).reshape(lead).contiguous() if ctx.velocity else None
+        grads = []
+        for li, unit in enumerate(units):
+            grad = torch.empty_like(unit)  # not in place: gradcheck and retain_graph backward more than once
+            gn_l, gv_l = gn[li], None if gv is None else gv[li]
 
-        def run(r0: int, r1: int) -> None:
-            lib.gaussian_backward(unit.data_ptr(), T, C, gn.data_ptr(), None if gv is None else gv.data_ptr(),
-                                  r0, r1, grad.data_ptr())
+            def run(r0: int, r1: int, unit=unit, grad=grad, gn_l=gn_l, gv_l=gv_l) -> None:
+                lib.gaussian_backward(unit.data_ptr(), T, C, gn_l.data_ptr(),
+                                      None if gv_l is None else gv_l.data_ptr(), r0, r1, grad.data_ptr())
 
-        native.run_split(run, A * S, T)
-        return grad.view(ctx.shape), None, None, None, None
+            native.run_split(run, A * S, T)
+            grads.append(grad.view(ctx.shape))
+        return (None, None, None, None, *grads)
+
+
+def gaussian_terms_layers(preds: Sequence[Tensor], target: Tensor, mask: Tensor, *, velocity: bool = False,
+                          distance: bool = False) -> tuple[Tensor, Tensor | None, Tensor | None]:
+    """`gaussian_terms` of L same-shaped predictions (e.g. decoder layers) stacked: [L, ...] each.
+
+    One call of the compiled kernel for all of them where it applies, else one `gaussian_terms` each.
+    """
+    preds = list(preds)
+    if not preds:
+        raise ValueError("gaussian_terms_layers needs at least one prediction")
+    mask = mask if mask.dtype == torch.bool else mask != 0
+    if target.dtype != preds[0].dtype:
+        target = target.to(preds[0].dtype)
+    same = all(p.shape == preds[0].shape and p.dtype == preds[0].dtype for p in preds)
+    if (same and preds[0].shape[-1] >= (7 if velocity else 5) and target.shape[-1] >= (4 if velocity else 2)
+            and _fusable(preds[0], target, mask) and _native_ok(preds[0])):
+        nll, vel, dist = _NativeGaussianTerms.apply(target, mask, velocity, distance, *preds)
+        return nll, vel if velocity else None, dist if distance else None
+    terms = [gaussian_terms(p, target, mask, velocity=velocity, distance=distance) for p in preds]
+    return tuple(None if t[0] is None else torch.stack(list(t)) for t in zip(*terms))  # type: ignore[return-value]
 
 
 #: Elements (steps x hypotheses) per block of the fused kernel: its ~20 block-sized buffers stay in a
@@ -240,7 +279,7 @@ class _FusedGaussianTerms(torch.autograd.Function):
     @staticmethod
     def forward(ctx, pred: Tensor, target: Tensor, mask: Tensor, velocity: bool, distance: bool):
         shape = pred.shape
-        C, T = shape[-1], shape[-2]
+        C = shape[-1]
         n_ch, t_ch = (7, 4) if velocity else (5, 2)
         opts = {"dtype": pred.dtype, "device": pred.device}
         p = pred.detach()
