@@ -8,7 +8,7 @@ BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 export WANDB_MODE ?= offline
 
-.PHONY: install test train lint bench study study-report clean
+.PHONY: install test train lint bench bench-gpu study study-report clean
 
 $(STAMP): pyproject.toml Makefile
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -35,6 +35,12 @@ lint: install
 
 bench: install
 	$(BIN)/python -m benchmarks.run_all
+
+# On a GPU machine: bf16 training step of the paper-size models and the objective on the GPU
+# (benchmarks/results/gpu.json), then the report. Refuses to run without a GPU (`--smoke` checks it on CPU).
+bench-gpu: install
+	$(BIN)/python -m benchmarks.gpu_step
+	$(BIN)/python -m benchmarks.performance_report
 
 # The WTA-family study (issue 13 budget): 4,000 training / 600 validation scenes (426 optimizer steps of 32
 # per epoch), 30 epochs, seeds 0-2; aWTA with the official schedule (T0 10 m, rho 0.834 per epoch) and the

@@ -73,12 +73,24 @@ GOALS = [
     *[Goal("preprocessing", f"{src} cache / raw bytes, {preset} sizes", "readers", READERS,
            _get("cache_over_raw", source=src, preset=preset), "x raw", "raw files", "<= 0.5x", lambda v: v <= 0.5)
       for src in ("av2", "womd", "scenarionet") for preset in ("wayformer", "mtr")],
-    Goal("loss", "aWTA objective fwd+bwd, K = 6 (CPU time)", "losses", LOSSES,
-         _get("speedup_cpu", case="wayformer-style (C=5, 1 layer)", K=6), "x faster", "per-mode loop (official)",
-         ">= 4x", lambda v: v >= 4.0),
-    Goal("loss", "aWTA objective fwd+bwd, K = 64 (CPU time)", "losses", LOSSES,
-         _get("speedup_cpu", case="wayformer-style (C=5, 1 layer)", K=64), "x faster",
-         "per-mode loop (official)", ">= 20x", lambda v: v >= 20.0),
+    *[Goal("loss", f"aWTA objective fwd+bwd, {case} shapes, K = {K}, {th} thread{'s' if th > 1 else ''}: "
+           "ours / official WTA path", "losses", LOSSES,
+           _get("ours_over_official_wta", case=case, K=K, threads=th), "x (time)",
+           "official WTA path, same input, same run", "<= 1", lambda v: v <= 1.0)
+      for case in ("wayformer", "mtr") for K in (6, 64) for th in (1, 2)],
+    *[Goal("loss", f"aWTA objective fwd+bwd, {case} shapes, K = {K}, {th} thread{'s' if th > 1 else ''}: "
+           "speed-up", "losses", LOSSES, _get("speedup_vs_official_awta", case=case, K=K, threads=th),
+           "x faster", "official aWTA structure, same input, same run", goal, met)
+      for case, K, goal, met in (("wayformer", 6, ">= 5x", lambda v: v >= 5.0),
+                                 ("wayformer", 64, ">= 20x", lambda v: v >= 20.0),
+                                 ("mtr", 6, ">= 5x", lambda v: v >= 5.0),
+                                 ("mtr", 64, ">= 20x", lambda v: v >= 20.0))
+      for th in (1, 2)],
+    *[Goal("loss", f"aWTA objective, {case} shapes, K = 64, {th} thread{'s' if th > 1 else ''}: "
+           "fraction of the copy bandwidth", "losses", LOSSES,
+           _scaled(_get("ours_fraction_of_bandwidth", case=case, K=64, threads=th), 100.0), "%",
+           "bytes it must move / copy GB/s, same run", "-", None)
+      for case in ("wayformer", "mtr") for th in (1, 2)],
     Goal("training step", "Wayformer paper size, batch 32, fp32", "models", MODELS,
          _get("step_s", config="wayformer", bf16_autocast=False), "s", "UniTraj 17.8 s", "<= 6 s",
          lambda v: v <= 6.0),
@@ -92,9 +104,29 @@ GOALS = [
          _get("step_s", config="mtr", bf16_autocast=True), "s", "-", "-", None),
 ]
 
-GPU_NOTE = ("GPU (bf16 step of the paper-size models, samples/s/GPU against the paper's ~750 samples/s/GPU "
-            "for MTR on AV2 with 8x A100): not measured. No GPU machine was lent to the sessions so far, and "
-            "`bench_models` measures on the CPU only.")
+GPU = "python -m benchmarks.gpu_step"
+NO_GPU = "not measured: no GPU lent"
+#: rows read from benchmarks/results/gpu.json (`make bench-gpu` on a GPU machine)
+GPU_GOALS = [
+    Goal("GPU", "MTR paper size, bf16 training step, samples/s/GPU", "gpu", GPU,
+         _get("samples_per_s", config="mtr"), "samples/s", "paper ~750 samples/s/GPU (MTR, AV2, 8x A100)",
+         ">= 750", lambda v: v >= 750.0),
+    Goal("GPU", "MTR paper size, bf16 training step, peak memory", "gpu", GPU,
+         _scaled(_get("peak_memory_bytes", config="mtr"), 1e-9), "GB", "-", "-", None),
+    Goal("GPU", "Wayformer paper size, bf16 training step, samples/s/GPU", "gpu", GPU,
+         _get("samples_per_s", config="wayformer"), "samples/s", "-", "-", None),
+    Goal("GPU", "Wayformer paper size, bf16 training step, peak memory", "gpu", GPU,
+         _scaled(_get("peak_memory_bytes", config="wayformer"), 1e-9), "GB", "-", "-", None),
+]
+
+
+def _gpu_objective(doc: dict) -> list[str]:
+    rows = []
+    for r in doc.get("objective", []):
+        rows.append(f"| GPU | aWTA objective, {r['case']} shapes, K = {r['K']}: ours / official WTA path | "
+                    f"{r['ours_over_official_wta']:.3g} x (time) | official WTA path, same run | <= 1 | "
+                    f"{'**yes**' if r['ours_over_official_wta'] <= 1 else '**no**'} | {_meta(doc)} | `{GPU}` |")
+    return rows
 
 
 def _meta(doc: dict) -> str:
@@ -103,24 +135,57 @@ def _meta(doc: dict) -> str:
     return f"{machine}, {meta.get('date', '?')}"
 
 
+def _loader_vs_step(results: Path) -> list[str]:
+    """DataLoader random reads (bench_data) against what a training step consumes (bench_models on this
+    CPU; the paper's GPU throughput): the loader must keep ahead of the step."""
+    data, models = results / "data.json", results / "models.json"
+    if not (data.is_file() and models.is_file()):
+        return ["Loader against the step: needs `" + DATA + "` and `" + MODELS + "`."]
+    d = {r.get("preset"): r for r in json.loads(data.read_text()).get("rows", [])}
+    steps = [r for r in json.loads(models.read_text()).get("rows", []) if not r.get("bf16_autocast")]
+    workers = sorted({int(k.split("_")[-1][:-1]) for r in d.values() for k in r if k.startswith("read_samples_per_s_")})
+    lines = ["| consumer | samples/s it needs | " + " | ".join(f"loader, {w} workers (x)" for w in workers) + " |",
+             "|---|---|" + "---|" * len(workers)]
+    consumers = [(f"{r['config']} step, CPU ({r['batch']} / {r['step_s']:.2f} s)", r["batch"] / r["step_s"],
+                  "mtr" if r["config"].startswith("mtr") else "wayformer") for r in steps]
+    consumers.append(("MTR on one A100 (paper, ~750 / s)", 750.0, "mtr"))
+    for name, need, preset in consumers:
+        row = d.get(preset, {})
+        cells = []
+        for w in workers:
+            have = row.get(f"read_samples_per_s_{w}w")
+            cells.append("-" if have is None else f"{have:.0f} ({have / need:.1f}x)")
+        lines.append(f"| {name} | {need:.1f} | " + " | ".join(cells) + " |")
+    return lines
+
+
+def _goal_line(g: Goal, results: Path, missing: str | None = None) -> str:
+    path = results / f"{g.result}.json"
+    if not path.is_file():
+        return f"| {g.area} | {g.measure} | {missing or 'not measured'} | {g.anchor} | {g.goal} | - | - | `{g.command}` |"
+    doc = json.loads(path.read_text())
+    v = g.value(doc.get("rows", []))
+    if v is None:
+        shown, met = "no row", "-"
+    else:
+        shown = f"{v:.3g} {g.unit}"
+        met = "-" if g.met is None else ("**yes**" if g.met(v) else "**no**")
+    return f"| {g.area} | {g.measure} | {shown} | {g.anchor} | {g.goal} | {met} | {_meta(doc)} | `{g.command}` |"
+
+
 def build(results: Path) -> str:
     lines = ["| area | measure | ours | anchor | goal | met | machine, date | command |",
              "|---|---|---|---|---|---|---|---|"]
-    for g in GOALS:
-        path = results / f"{g.result}.json"
-        if not path.is_file():
-            lines.append(f"| {g.area} | {g.measure} | not measured | {g.anchor} | {g.goal} | - | - | `{g.command}` |")
-            continue
-        doc = json.loads(path.read_text())
-        v = g.value(doc.get("rows", []))
-        if v is None:
-            shown, met = "no row", "-"
-        else:
-            shown = f"{v:.3g} {g.unit}"
-            met = "-" if g.met is None else ("**yes**" if g.met(v) else "**no**")
-        lines.append(f"| {g.area} | {g.measure} | {shown} | {g.anchor} | {g.goal} | {met} | {_meta(doc)} | "
-                     f"`{g.command}` |")
-    return "\n".join(lines) + "\n\n" + GPU_NOTE + "\n"
+    lines += [_goal_line(g, results) for g in GOALS]
+    lines += [_goal_line(g, results, NO_GPU) for g in GPU_GOALS]
+    gpu = results / "gpu.json"
+    if gpu.is_file():
+        lines += _gpu_objective(json.loads(gpu.read_text()))
+    else:
+        lines.append(f"| GPU | aWTA objective on the GPU (ours / official WTA path, speed-up) | {NO_GPU} | "
+                     f"official structures, same run | <= 1 | - | - | `{GPU}` |")
+    loader = _loader_vs_step(results)
+    return "\n".join(lines) + "\n\n" + "\n".join(loader) + "\n"
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -25,8 +25,22 @@ def test_performance_report_judges_each_number_against_its_goal(tmp_path):
     assert "**no**" in lines["bytes / sample, MTR sizes"]  # 0.35 > 0.2
     assert "cpu-x, 2026-12-14" in lines["bytes / sample, MTR sizes"]
     # a benchmark that has not run is reported as such, with the command that measures it
-    k6 = lines["aWTA objective fwd+bwd, K = 6 (CPU time)"]
+    k6 = lines["aWTA objective fwd+bwd, wayformer shapes, K = 6, 1 thread: ours / official WTA path"]
     assert "not measured" in k6 and "`python -m benchmarks.bench_losses`" in k6
+    gpu = next(ln for ln in text.splitlines() if "MTR paper size, bf16 training step, samples/s/GPU" in ln)
+    assert "not measured: no GPU lent" in gpu and "`python -m benchmarks.gpu_step`" in gpu
+
+
+def test_performance_report_loss_rows_judge_the_official_wta_path(tmp_path):
+    _write(tmp_path, "losses", [{"case": "wayformer", "K": 64, "threads": 2, "ours_over_official_wta": 1.3,
+                                 "speedup_vs_official_awta": 25.0, "ours_fraction_of_bandwidth": 0.4},
+                                {"case": "mtr", "K": 6, "threads": 1, "ours_over_official_wta": 0.5,
+                                 "speedup_vs_official_awta": 4.0}])
+    lines = {ln.split(" | ")[1]: ln for ln in performance_report.build(tmp_path).splitlines() if ln.startswith("| loss")}
+    assert "**no**" in lines["aWTA objective fwd+bwd, wayformer shapes, K = 64, 2 threads: ours / official WTA path"]
+    assert "**yes**" in lines["aWTA objective fwd+bwd, wayformer shapes, K = 64, 2 threads: speed-up"]
+    assert "**no**" in lines["aWTA objective fwd+bwd, mtr shapes, K = 6, 1 thread: speed-up"]  # 4x < 5x
+    assert "40 %" in lines["aWTA objective, wayformer shapes, K = 64, 2 threads: fraction of the copy bandwidth"]
 
 
 def test_performance_report_marks_a_missing_row(tmp_path):
