@@ -72,7 +72,9 @@ def test_fused_matches_autograd_reference(C):
     assert (g[..., 2:5] == 0).any()  # some entries are clipped: their gradient is exactly zero
 
 
-def test_fused_gradcheck_inside_the_clips():
+@pytest.mark.parametrize("native", ["1", "0"])  # the compiled kernel, and the PyTorch one (GPU, no compiler)
+def test_fused_gradcheck_inside_the_clips(native, monkeypatch):
+    monkeypatch.setenv("UNITRAJ_AWTA_NATIVE", native)
     g = torch.Generator().manual_seed(3)
     p = torch.randn(2, 3, 5, 7, generator=g, dtype=torch.float64)
     p[..., 2:4] = p[..., 2:4].clamp(-1.0, 4.0)
