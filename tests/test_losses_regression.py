@@ -177,3 +177,14 @@ def test_native_kernel_is_used_and_threads_give_the_same_numbers():
         torch.set_num_threads(saved)
     for a, b in zip(*res):
         assert torch.equal(a, b)
+
+
+def test_loading_the_native_kernel_keeps_subnormal_floats():
+    # a shared library linked with -ffast-math would switch the process to flush-to-zero when loaded
+    from unitraj_awta.losses import native
+
+    native.library(torch.float32)
+    native.library(torch.float64)
+    tiny = torch.tensor([1e-40], dtype=torch.float32)  # subnormal in float32
+    assert (tiny * 1.5).item() != 0.0
+    assert torch.finfo(torch.float32).tiny > 1e-40

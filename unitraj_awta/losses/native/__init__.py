@@ -26,7 +26,7 @@ from pathlib import Path
 import torch
 
 SOURCE = Path(__file__).with_name("gaussian_terms.c")
-FLAGS = ("-O3", "-ffast-math", "-march=native", "-shared", "-fPIC")
+FLAGS = ("-O3", "-ffast-math", "-march=native", "-fPIC")  # compile only: see _build
 LIBS = ("-lmvec", "-lm")
 _DEFINES = {
     torch.float32: ("f32", ("-DREAL=float", "-DEXP=expf", "-DLOG=logf", "-DSQRT=sqrtf", "-DFABS=fabsf",
@@ -65,19 +65,26 @@ def _build(dtype: torch.dtype) -> ctypes.CDLL:
     suffix, defines = _DEFINES[dtype]
     cc = os.environ.get("CC", "gcc")
     version = subprocess.run([cc, "--version"], capture_output=True, text=True, check=True).stdout
-    key = hashlib.sha256("\0".join([SOURCE.read_text(), *FLAGS, *LIBS, *defines, version, _cpu_flags()])
+    key = hashlib.sha256("\0".join([SOURCE.read_text(), *FLAGS, "-c/-shared", *LIBS, *defines, version,
+                                     _cpu_flags()])
                          .encode()).hexdigest()[:16]
     folder = cache_dir()
     folder.mkdir(parents=True, exist_ok=True)
     lib = folder / f"gaussian_terms_{suffix}_{key}.so"
     if not lib.is_file():
         tmp = folder / f".{lib.name}.{os.getpid()}.{threading.get_ident()}.tmp"
+        obj = tmp.with_suffix(".o")
         try:
-            subprocess.run([cc, *FLAGS, *defines, "-o", str(tmp), str(SOURCE), *LIBS], check=True,
+            # compiled with -ffast-math, linked without it: linking a shared library with -ffast-math adds
+            # crtfastmath.o (GCC < 13), whose constructor would set flush-to-zero for the whole process
+            subprocess.run([cc, *FLAGS, *defines, "-c", "-o", str(obj), str(SOURCE)], check=True,
                            capture_output=True, text=True)
+            subprocess.run([cc, "-shared", "-o", str(tmp), str(obj), *LIBS], check=True, capture_output=True,
+                           text=True)
             os.replace(tmp, lib)
         finally:
             tmp.unlink(missing_ok=True)
+            obj.unlink(missing_ok=True)
     handle = ctypes.CDLL(str(lib))
     p, n, i = ctypes.c_void_p, ctypes.c_long, ctypes.c_int
     handle.gaussian_forward.argtypes = [p, n, n, n, p, n, n, n, n, p, n, n, n, i, n, n, p, p, p, p]
