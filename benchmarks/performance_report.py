@@ -144,7 +144,10 @@ def _loader_vs_step(results: Path) -> list[str]:
     d = {r.get("preset"): r for r in json.loads(data.read_text()).get("rows", [])}
     steps = [r for r in json.loads(models.read_text()).get("rows", []) if not r.get("bf16_autocast")]
     workers = sorted({int(k.split("_")[-1][:-1]) for r in d.values() for k in r if k.startswith("read_samples_per_s_")})
-    lines = ["| consumer | samples/s it needs | " + " | ".join(f"loader, {w} workers (x)" for w in workers) + " |",
+    lines = ["Loader against the step: DataLoader random reads (`" + DATA + "`, batch 32) per second against "
+             "the samples per second each training step consumes (`" + MODELS + "`, fp32, batch 32 / step "
+             "time) and a GPU at the paper's MTR throughput; (x) = how many times the step's need.", "",
+             "| consumer | samples/s it needs | " + " | ".join(f"loader, {w} workers (x)" for w in workers) + " |",
              "|---|---|" + "---|" * len(workers)]
     consumers = [(f"{r['config']} step, CPU ({r['batch']} / {r['step_s']:.2f} s)", r["batch"] / r["step_s"],
                   "mtr" if r["config"].startswith("mtr") else "wayformer") for r in steps]
