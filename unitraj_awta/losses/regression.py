@@ -291,7 +291,8 @@ class _FusedGaussianTerms(torch.autograd.Function):
         lead = p.shape[:-1]  # [R, ..., T]
         R = lead[0]
         row = p[0].numel() // C  # steps of one row of the first dimension
-        rows = max(1, min(R, BLOCK_ELEMENTS // max(row, 1)))
+        # CPU: blocks whose intermediates stay in cache; a GPU takes the tensor as one block (fewer launches)
+        rows = max(1, min(R, BLOCK_ELEMENTS // max(row, 1))) if p.device.type == "cpu" else R
         out_shape = lead[:-1]
         nll_sum = torch.empty(out_shape, **opts)
         vel_sum = torch.empty(out_shape, **opts) if velocity else None
