@@ -7,7 +7,7 @@ import torch
 
 from tests.test_models_support import DATA, TINY, build, intention_file, replace
 from unitraj_awta.data.batch import random_batch
-from unitraj_awta.models import MTR, Prediction, Wayformer
+from unitraj_awta.models import MTR, Prediction, Wayformer, WayformerPolyline
 from unitraj_awta.models.intention_points import FROZEN_SIX_VEHICLE
 
 T = DATA["future_len"]
@@ -35,7 +35,7 @@ def outputs(pred: Prediction) -> dict[str, torch.Tensor]:
 
 
 def check_shapes(model: torch.nn.Module, pred: Prediction, B: int, N: int) -> None:
-    if isinstance(model, Wayformer):
+    if isinstance(model, (Wayformer, WayformerPolyline)):
         assert pred.trajs.shape == (B, 6, T, 5) and pred.logits.shape == (B, 6)
         assert model.queries.shape[0] >= 6
     else:
@@ -118,10 +118,16 @@ def test_masked_entries_do_not_change_outputs(name, points64):
 
 @pytest.mark.parametrize("name", TINY)
 def test_permuting_context_agents_and_polylines(name, points64):
+    """Outputs do not depend on the order of the map's polylines and points, nor (except for the paper's
+    Wayformer, whose learned per-slot agent embedding makes the slot order an input) of the context agents."""
     model = make(name, points64).eval()
     batch = random_batch(3, 10, 30, 6, seed=4)
     g = torch.Generator().manual_seed(0)
     agents = torch.cat([torch.zeros(1, dtype=torch.long), 1 + torch.randperm(9, generator=g)])
+    if isinstance(model, Wayformer):
+        with torch.no_grad():  # a trained slot embedding (it is zero at init)
+            model.agent_embed.copy_(torch.randn(model.agent_embed.shape, generator=g))
+        agents = torch.arange(10)
     lines, points = torch.randperm(30, generator=g), torch.randperm(6, generator=g)
     perm = replace(batch, agent_feats=batch.agent_feats[:, agents], agent_mask=batch.agent_mask[:, agents],
                    agent_type=batch.agent_type[:, agents],
@@ -142,7 +148,8 @@ ZERO_CONTENT_WEIGHTS = {f"decoder.agent_layers.0.{proj}.weight" for proj in ("sa
 @pytest.mark.parametrize("name", TINY)
 def test_gradients_reach_every_parameter(name, points64):
     model = make(name, points64, dropout=0.1).train()
-    pred = model(random_batch(4, 9, 24, 8, seed=6))
+    batch = random_batch(4, 9, 24, 8, seed=6)
+    pred = model(batch)
     loss = sum(t.float().square().mean() for t in outputs(pred).values())
     loss.backward()
     for pname, p in model.named_parameters():
@@ -150,6 +157,11 @@ def test_gradients_reach_every_parameter(name, points64):
         assert torch.isfinite(p.grad).all(), pname
         if isinstance(model, MTR) and pname in ZERO_CONTENT_WEIGHTS:
             assert p.grad.abs().max() == 0, pname
+        elif isinstance(model, Wayformer) and pname == "agent_embed":
+            # one row per agent slot (the target's copy, then the agents): slots that no sample fills get none
+            used = torch.cat([torch.ones(1, dtype=torch.bool), batch.agent_valid.any(0)])
+            assert not used.all() and torch.equal(p.grad[:10].abs().amax(-1) > 0, used), pname
+            assert (p.grad[10:] == 0).all(), pname
         else:
             assert p.grad.abs().max() > 0, pname
 

@@ -14,7 +14,7 @@ from unitraj_awta.models.intention_points import compute_intention_points, save_
 
 CONF = Path(__file__).resolve().parents[1] / "conf" / "model"
 DATA = {"agent_feat_dim": 39, "map_feat_dim": 29, "future_len": 60, "past_len": 21}
-TINY = ("wayformer_tiny", "mtr_tiny")
+TINY = ("wayformer_tiny", "wayformer_polyline_tiny", "mtr_tiny")
 
 
 def model_config(name: str, data: dict | None = None, **overrides):

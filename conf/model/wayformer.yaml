@@ -1,21 +1,20 @@
-# Wayformer, paper size (UniTraj / MF_aWTA: d 256, 4 heads, ff 1024, 192 latents, 8 decoder layers,
-# 64 learned queries of which 6 are decoded). ~15.2 M parameters.
+# The paper's Wayformer, layer for layer as UniTraj / MF_aWTA (method/wayformer.yaml): per-point map tokens,
+# d 256, 4 heads, feed-forward 4 d (GELU), 192 latents, 1 cross- + 2 self-attention encoder layers,
+# 8 decoder layers, 64 queries of which the first 6 are decoded, attention dropout 0.1.
+# 15,184,685 parameters at 39 / 29 features, 21 past / 60 future frames and 32 agents.
 _target_: unitraj_awta.models.wayformer.Wayformer
 agent_feat_dim: ${data.agent_feat_dim}
 map_feat_dim: ${data.map_feat_dim}
 past_len: ${data.past_len}
 future_len: ${data.future_len}
+max_agents: ${oc.select:data.sample.max_agents,32}   # agent embedding rows: max_agents + 1
 d_model: 256
 num_heads: 4
-ff_dim: 1024
-num_latents: 192
-num_encoder_layers: 7      # latent self-attention layers after the cross-attention
+widening: 4                # feed-forward hidden width = widening * d_model
+num_latents: 192           # UniTraj's num_queries_enc
+num_encoder_layers: 2      # latent self-attention layers after the cross-attention
 num_decoder_layers: 8
-num_queries: 64
+num_queries: 64            # UniTraj's num_queries_dec
 num_modes: 6               # the first num_modes queries are decoded
-map_hidden: 64             # PointNet per-point width of the polyline encoder
-map_layers: 3
-head_hidden: 512
-dropout: 0.1               # residual branches only
-activation: relu
+dropout: 0.1               # on the attention weights (the official Perceiver's)
 query_init_scale: 0.1

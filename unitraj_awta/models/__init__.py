@@ -5,5 +5,6 @@ from unitraj_awta.models.mtr import MTR
 from unitraj_awta.models.nms import batch_nms
 from unitraj_awta.models.prediction import Prediction
 from unitraj_awta.models.wayformer import Wayformer
+from unitraj_awta.models.wayformer_polyline import WayformerPolyline
 
-__all__ = ["MTR", "Prediction", "Wayformer", "batch_nms"]
+__all__ = ["MTR", "Prediction", "Wayformer", "WayformerPolyline", "batch_nms"]

@@ -1,0 +1,3 @@
+# wayformer_polyline trains exactly as the paper's Wayformer
+defaults:
+  - wayformer
