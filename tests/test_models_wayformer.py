@@ -14,15 +14,10 @@ import torch
 from hydra import compose, initialize_config_dir
 from hydra.utils import instantiate
 
-from data_prep.av2 import Av2Source
-from data_prep.pipeline import run_pipeline
-from data_prep.presets import PRESETS
-from data_prep.scenarionet import ScenarioNetSource
+from benchmarks.bench_models import mode_spread, real_samples
 from tests.test_models_support import build, replace
-from tests.test_pipeline_real import DATA, NUSCENES, ROOT
+from tests.test_pipeline_real import DATA, ROOT
 from unitraj_awta.data.batch import Batch, random_batch
-from unitraj_awta.data.dataset import SampleDataset, collate_samples
-from unitraj_awta.data.samples import SampleConfig
 from unitraj_awta.models import Wayformer, WayformerPolyline
 
 OFFICIAL_PARAMETERS = 15_184_685  # UniTraj's method/wayformer.yaml: 39 / 29 features, 32 agents, T = 60
@@ -38,7 +33,7 @@ OFFICIAL_LOGITS = [
     0.334714, 1.010553, 1.227022, -0.532168, 1.039237, -0.118124,
     -0.772315, -0.107386, 0.369900, -1.059467, 0.281810, -1.071141]  # [2, 6]
 
-# Mean pairwise endpoint distance of the 6 hypotheses at init (see `spread`), official network, eval mode,
+# Mean pairwise endpoint distance of the 6 hypotheses at init (`mode_spread`), official network, eval mode,
 # seeds 0 / 1 / 2, on the samples that `real_batches` builds (UniTraj window, Wayformer sizes 32 x 384 x 30)
 # (the earlier network, `wayformer_polyline`, spreads 0.063-0.086 m there; `wayformer_tiny` 0.14-0.15 m).
 OFFICIAL_SPREAD = {"av2": (0.5998, 0.5451, 0.6825), "nuscenes": (0.5636, 0.5778, 0.6209)}
@@ -69,27 +64,10 @@ def set_embeddings(slots: int, frames: int, dim: int) -> tuple[torch.Tensor, tor
     return agent, time
 
 
-def spread(trajs: torch.Tensor) -> float:
-    """Mean over samples of the mean distance between the endpoints of two different hypotheses (m).
-
-    trajs: [B, K, T, >=2] -> sum_{i != j} ||end_i - end_j|| / (K (K - 1)), averaged over B.
-    """
-    end = trajs[:, :, -1, :2].double()
-    K = end.shape[1]
-    return float((torch.cdist(end, end).sum((1, 2)) / (K * (K - 1))).mean())
-
-
 @pytest.fixture(scope="module")
 def real_batches(tmp_path_factory) -> dict[str, Batch]:
     """The AV2 scenario's 2 samples and every other one of the nuScenes-mini scenes' 14, through the pipeline."""
-    cfg = SampleConfig(**PRESETS["wayformer"], current_frame=20)
-    out = {}
-    for name, source in (("av2", Av2Source(DATA / "av2")), ("nuscenes", ScenarioNetSource(NUSCENES))):
-        cache = tmp_path_factory.mktemp(f"cache_{name}")
-        run_pipeline(source, cache, cfg, progress=False)
-        ds = SampleDataset(str(cache))
-        out[name] = collate_samples([ds[i] for i in range(0, len(ds), 1 if name == "av2" else 2)])
-    return out
+    return real_samples(DATA, "wayformer", tmp_path_factory.mktemp("caches"))
 
 
 def test_paper_config_has_the_official_parameter_count():
@@ -143,7 +121,7 @@ def test_initial_spread_is_the_official_networks(real_batches):
         for seed in range(3):
             torch.manual_seed(seed)
             with torch.no_grad():
-                ours.append(spread(instantiate(cfg).eval()(batch).trajs))
+                ours.append(mode_spread(instantiate(cfg).eval()(batch).trajs))
         official = sum(OFFICIAL_SPREAD[name]) / 3
         mean = sum(ours) / 3
         assert official / 2 <= mean <= 2 * official, f"{name}: spread {ours} m, official {OFFICIAL_SPREAD[name]} m"
