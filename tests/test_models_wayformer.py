@@ -2,9 +2,11 @@
 
 Reference figures were measured by running the official module itself (valeoai/MF_aWTA at 8be4afd,
 `unitraj/models/wayformer/`, with its `method/wayformer.yaml` plus past_len 21 / future_len 60, its base
-class stubbed) in a scratch folder outside the repository, on the very inputs built here, on 2026-12-14.
-At one torch seed the official module and ours hold the same weights (same creation order) and give
-the same outputs: max |difference| <= 3.1e-6 on the real samples below, seeds 0-4.
+class stubbed, torch 2.13 CPU) in a scratch folder outside the repository, on the very inputs built here,
+on 2026-12-14. At one torch seed the official module and ours hold the same weights (same creation order)
+and give the same outputs: max |difference| <= 3.1e-6 on the AV2 and all 14 nuScenes-mini samples, seeds 0-4.
+The official spread there is 0.51-0.74 m (seeds 0-4). Issue 12 quotes 0.45-0.51 m on inputs it does not
+name; counting all K^2 pairs (i = j included) would scale the figures here by 5/6.
 """
 
 from __future__ import annotations

@@ -20,7 +20,8 @@ uses that one). Differences from the official Wayformer (UniTraj / MF_aWTA):
 - PyTorch's default init instead of N(0, 0.02) on the Perceiver's Linears and xavier (gain sqrt 2) on
   the input / output Linears; latents N(0, 0.02), queries N(0, 0.1) as the official;
 - trajectory head LayerNorm + 2-layer MLP instead of one Linear(d, 5 T).
-At init its hypotheses spread about 10x less than the official network's (tests/test_models_wayformer.py).
+At init its hypotheses spread about 8x less than the official network's (0.07 m against 0.6 m, real samples,
+tests/test_models_wayformer.py).
 Output channels: mu_x, mu_y, log sigma_x, log sigma_y, rho, all raw (the loss clips sigma and rho).
 """
 
