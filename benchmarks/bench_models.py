@@ -195,7 +195,7 @@ def child(name: str, repeats: int, bf16: bool, step_too: bool = True) -> dict:
 
 def _spread_cell(r: dict) -> str:
     s = r.get("spread")
-    return "–" if not s else f"{s['av2']['mean']:.3f} / {s['nuscenes']['mean']:.3f}"
+    return "–" if not s else f"{s['av2']['mean']:.3g} / {s['nuscenes']['mean']:.3g}"
 
 
 def table(rows: list[dict], peak: float) -> str:
