@@ -35,9 +35,11 @@ def caches(tmp_path_factory):
         def read(self, item):
             yield Failure("nothing", item, "no scene here")
 
-    run_pipeline(SyntheticSource(16, seed=0), tmp / "train", SampleConfig(), progress=False)
-    run_pipeline(SyntheticSource(8, seed=1), tmp / "val", SampleConfig(), progress=False)
-    run_pipeline(Nothing(), tmp / "empty", SampleConfig(), progress=False)
+    # synthetic splits keep our map rule (conf/data/synthetic.yaml); SampleConfig() defaults to UniTraj's
+    sample = SampleConfig(map_selection="resample")
+    run_pipeline(SyntheticSource(16, seed=0), tmp / "train", sample, progress=False)
+    run_pipeline(SyntheticSource(8, seed=1), tmp / "val", sample, progress=False)
+    run_pipeline(Nothing(), tmp / "empty", sample, progress=False)
     return tmp / "train", tmp / "val", tmp / "empty"
 
 
