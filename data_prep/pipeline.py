@@ -7,8 +7,9 @@ the shards in flight. The job (source settings, `limit`, sample config, shard si
 sample config it was written with. A rerun into the same output resumes only that very job: it
 keeps the finished shards whose work items are this run's, redoes the others, and refuses anything
 else with a message naming what differs (`overwrite=True` / `--overwrite` rebuilds instead). The
-manifest is rebuilt from the shard reports in order, so an interrupted and resumed run ends
-byte-identical to an uninterrupted one.
+manifest is rebuilt from the job file and the shard reports in order (`finalize`), so an interrupted
+and resumed run, or one spread over many machines (`data_prep/cluster.py`), ends byte-identical to an
+uninterrupted one-machine run.
 """
 
 from __future__ import annotations
@@ -25,6 +26,7 @@ import time
 import traceback
 from collections import Counter
 from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass
 from pathlib import Path
 
 from tqdm import tqdm
@@ -90,8 +92,8 @@ def process_shard(source: SceneSource, items: list[str], out_dir: str, index: in
     return read_shard_report(Path(out_dir), index)
 
 
-def _manifest(source: SceneSource, cfg: SampleConfig, reports: list[dict | None], num_items: int,
-              extra: dict, job: dict) -> dict:
+def build_manifest(job: dict, reports: list[dict | None]) -> dict:
+    """The manifest of a job (`job.json`) from its shard reports (None for an unfinished shard)."""
     done = [r for r in reports if r is not None]
     dropped: Counter = Counter()
     noted: Counter = Counter()
@@ -100,13 +102,13 @@ def _manifest(source: SceneSource, cfg: SampleConfig, reports: list[dict | None]
         noted.update(n["note"] for n in r.get("notes", []))
     return {
         "schema_version": SCHEMA_VERSION,
-        "source": source.name,
-        "source_args": extra,
+        "source": job["source"],
+        "source_args": job["source_args"],
         "source_settings": job["settings"],
-        "sample_config": cfg.to_dict(),
+        "sample_config": job["sample_config"],
         "complete": len(done) == len(reports),
         "counts": {
-            "work_items": num_items,
+            "work_items": job["work_items"],
             "scenes_read": sum(r["scenes_read"] for r in done),
             "scenes_failed": sum(r["scenes_failed"] for r in done),
             "samples_written": sum(r["samples_written"] for r in done),
@@ -121,10 +123,13 @@ def _manifest(source: SceneSource, cfg: SampleConfig, reports: list[dict | None]
 
 # ---------------------------------------------------------------------------------------- the job
 
-def job_record(source: SceneSource, cfg: SampleConfig, limit: int | None, items_per_shard: int) -> dict:
-    """What makes two runs the same job (job.json)."""
+def job_record(source: SceneSource, cfg: SampleConfig, limit: int | None, items_per_shard: int,
+               num_items: int = 0, source_args: dict | None = None) -> dict:
+    """What makes two runs the same job (job.json), and what `finalize` needs to write the manifest
+    without the source (the number of work items, the command's source arguments)."""
     return {"schema_version": SCHEMA_VERSION, "source": source.name, "settings": source.settings(),
-            "limit": limit, "items_per_shard": int(items_per_shard), "sample_config": cfg.to_dict()}
+            "limit": limit, "items_per_shard": int(items_per_shard), "sample_config": cfg.to_dict(),
+            "work_items": int(num_items), "source_args": dict(source_args or {}, limit=limit)}
 
 
 def job_mismatch(recorded: dict, asked: dict) -> str | None:
@@ -201,14 +206,24 @@ def _die_with_parent(parent: int) -> None:
         os._exit(1)
 
 
-def run_pipeline(source: SceneSource, output_dir: str | Path, cfg: SampleConfig, workers: int = 1,
-                 limit: int | None = None, progress: bool = True, source_args: dict | None = None,
-                 overwrite: bool = False) -> dict:
-    """Build (or resume building) the cache of `source` in `output_dir`; return the manifest.
+@dataclass
+class PreparedJob:
+    """A job recorded in its output and checked against what is there: the shards still to write."""
 
-    Raises `CacheError` if `output_dir` holds another job (unless `overwrite`), or a shard cannot be
-    written (the message names it; finished shards are kept), `SampleConfigError` for a bad config.
-    """
+    out: Path
+    chunks: list[list[str]]
+    job: dict
+    reports: list[dict | None]
+
+    @property
+    def todo(self) -> list[int]:
+        return [k for k, r in enumerate(self.reports) if r is None]
+
+
+def prepare_job(source: SceneSource, output_dir: str | Path, cfg: SampleConfig, limit: int | None = None,
+                overwrite: bool = False, source_args: dict | None = None) -> PreparedJob:
+    """List the work items, cut them into shards, record the job in `output_dir` (refusing another
+    job's output unless `overwrite`), drop half-written leftovers and read the finished shards."""
     check_sample_config(cfg)
     out = Path(output_dir).expanduser()
     items = source.work_items()
@@ -218,7 +233,7 @@ def run_pipeline(source: SceneSource, output_dir: str | Path, cfg: SampleConfig,
         items = items[:limit]
     n = source.items_per_shard
     chunks = [items[i:i + n] for i in range(0, len(items), n)]
-    job = job_record(source, cfg, limit, n)
+    job = job_record(source, cfg, limit, n, len(items), source_args)
     try:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as e:
@@ -240,23 +255,37 @@ def run_pipeline(source: SceneSource, output_dir: str | Path, cfg: SampleConfig,
     write_json_atomic(job_path, job)  # before the first worker starts
     for leftover in out.glob("shard_*.tmp-*"):
         shutil.rmtree(leftover, ignore_errors=True)
-    reports = _check_shards(out, chunks, cfg)
-    todo = [k for k, r in enumerate(reports) if r is None]
-    extra = dict(source_args or {}, limit=limit)
-    bar = tqdm(total=len(items), initial=sum(len(chunks[k]) for k in range(len(chunks)) if reports[k]),
-               unit="scene", desc=f"{source.name}", disable=not progress, file=sys.stderr, smoothing=0.1)
+    return PreparedJob(out, chunks, job, _check_shards(out, chunks, cfg))
 
-    def finished(k: int, rep: dict) -> None:
-        reports[k] = rep
-        bar.update(len(chunks[k]))
-        bar.set_postfix(samples=sum(r["samples_written"] for r in reports if r), failed=sum(
-            r["scenes_failed"] for r in reports if r))
-        write_json_atomic(manifest_path, _manifest(source, cfg, reports, len(items), extra, job))
 
+def finalize(output_dir: str | Path) -> dict:
+    """Write the manifest of the job in `output_dir` from its job file and shard reports; return it.
+    Idempotent: any machine may run it, the bytes depend on the finished shards only."""
+    out = Path(output_dir).expanduser()
+    try:
+        job = json.loads((out / JOB).read_text())
+    except (OSError, ValueError) as e:
+        raise CacheError(f"{out}: no readable {JOB} ({e}): not the output of `python -m data_prep`") from e
+    if job.get("schema_version") != SCHEMA_VERSION:
+        raise CacheError(f"{out / JOB}: key 'schema_version': job has {job.get('schema_version')!r}, this code "
+                         f"writes {SCHEMA_VERSION}; rebuild with --overwrite")
+    num_shards = -(-int(job["work_items"]) // int(job["items_per_shard"]))
+    manifest = build_manifest(job, [read_shard_report(out, k) for k in range(num_shards)])
+    write_json_atomic(out / MANIFEST, manifest)
+    return manifest
+
+
+def process_shards(source: SceneSource, out: Path, cfg: SampleConfig, chunks: dict[int, list[str]],
+                   workers: int, on_done=None) -> None:
+    """Write the shards `chunks` ({index: work items}), `workers` at a time, in index order of
+    completion callbacks `on_done(index, report)`; no half-written shard survives a failure."""
+    todo = sorted(chunks)
     try:
         if workers <= 1:
             for k in todo:
-                finished(k, process_shard(source, chunks[k], str(out), k, cfg))
+                rep = process_shard(source, chunks[k], str(out), k, cfg)
+                if on_done:
+                    on_done(k, rep)
         else:
             ctx = mp.get_context("fork" if sys.platform.startswith("linux") else "spawn")
             pool = ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_die_with_parent,
@@ -264,15 +293,41 @@ def run_pipeline(source: SceneSource, output_dir: str | Path, cfg: SampleConfig,
             try:
                 futures = {k: pool.submit(process_shard, source, chunks[k], str(out), k, cfg) for k in todo}
                 for k in todo:
-                    finished(k, futures[k].result())
+                    rep = futures[k].result()
+                    if on_done:
+                        on_done(k, rep)
             finally:  # on an error, do not start the shards still queued
                 pool.shutdown(wait=True, cancel_futures=True)
     except BaseException:
-        for leftover in out.glob("shard_*.tmp-*"):  # of shards that failed while others were in flight
-            shutil.rmtree(leftover, ignore_errors=True)
+        for k in todo:  # leftovers of shards that failed while others were in flight (ours only)
+            for leftover in out.glob(f"{shard_name(k)}.tmp-*"):
+                shutil.rmtree(leftover, ignore_errors=True)
         raise
+
+
+def run_pipeline(source: SceneSource, output_dir: str | Path, cfg: SampleConfig, workers: int = 1,
+                 limit: int | None = None, progress: bool = True, source_args: dict | None = None,
+                 overwrite: bool = False) -> dict:
+    """Build (or resume building) the cache of `source` in `output_dir` on this machine; return the manifest.
+
+    Raises `CacheError` if `output_dir` holds another job (unless `overwrite`), or a shard cannot be
+    written (the message names it; finished shards are kept), `SampleConfigError` for a bad config.
+    """
+    prep = prepare_job(source, output_dir, cfg, limit, overwrite, source_args)
+    out, chunks, reports = prep.out, prep.chunks, prep.reports
+    bar = tqdm(total=prep.job["work_items"],
+               initial=sum(len(chunks[k]) for k in range(len(chunks)) if reports[k]),
+               unit="scene", desc=f"{source.name}", disable=not progress, file=sys.stderr, smoothing=0.1)
+
+    def finished(k: int, rep: dict) -> None:
+        reports[k] = rep
+        bar.update(len(chunks[k]))
+        bar.set_postfix(samples=sum(r["samples_written"] for r in reports if r), failed=sum(
+            r["scenes_failed"] for r in reports if r))
+        write_json_atomic(out / MANIFEST, build_manifest(prep.job, reports))
+
+    try:
+        process_shards(source, out, cfg, {k: chunks[k] for k in prep.todo}, workers, finished)
     finally:
         bar.close()
-    manifest = _manifest(source, cfg, reports, len(items), extra, job)
-    write_json_atomic(manifest_path, manifest)
-    return manifest
+    return finalize(out)

@@ -239,8 +239,9 @@ def test_d12_disk_full_is_a_clear_error_and_leaves_no_tmp(tmp_path, monkeypatch)
     import unitraj_awta.data.cache as cache
 
     src = synthetic(6)
-    # shard 0 fits, shard 1 hits a full disk in the middle of its files
-    monkeypatch.setattr(cache.np, "save", np_save_failing_after(len(cache._FIXED) + 20))
+    # shard 0 fits, shard 1 hits a full disk in the middle of its files (a shard makes 38 saves:
+    # 28 columns, 10 of them compressed into 2 files each)
+    monkeypatch.setattr(cache.np, "save", np_save_failing_after(len(cache._FIXED) + 32))
     with pytest.raises(CacheError, match=r"shard_00001: cannot write the shard: No space left on device"):
         run_pipeline(src, tmp_path, CFG, progress=False)
     assert not list(tmp_path.glob("*.tmp-*")), "half-written shard left behind"

@@ -16,7 +16,7 @@ from data_prep.source import Failure, SceneSource
 from data_prep.synthetic import SyntheticSource
 from tests.reliability_helpers import compose_train, train_tiny
 from unitraj_awta.config_checks import ConfigError
-from unitraj_awta.data.cache import CacheError, CacheReader
+from unitraj_awta.data.cache import CacheError, CacheReader, read_column, rewrite_column
 from unitraj_awta.data.samples import SampleConfig
 from unitraj_awta.guards import NonFiniteError, NonFiniteGuard
 
@@ -55,9 +55,9 @@ def test_d3_non_finite_loss_stops_training_naming_step_and_samples(tmp_path, cac
     import shutil
 
     shutil.copytree(train_dir, poisoned)
-    future = np.load(poisoned / "shard_00000" / "agent_future.npy")
+    future = read_column(poisoned / "shard_00000", "agent_future")
     future[0, 5, 0] = 1e30  # sample 0's own future: finite, absurd
-    np.save(poisoned / "shard_00000" / "agent_future.npy", future)
+    rewrite_column(poisoned / "shard_00000", "agent_future", future)
     first = CacheReader(poisoned)[0]
     with pytest.raises(NonFiniteError, match=r"non-finite loss \(\w+\) at step \d+ \(epoch 0, batch 0\)") as e:
         train_tiny(tmp_path, *_on(poisoned, val_dir), "data.shuffle=false")

@@ -4,9 +4,18 @@ Layout of a cache directory:
     job.json                  the job (source settings, limit, sample config, shard size), written
                               before the first shard: a rerun resumes only this very job
     manifest.json             schema version, sample config, source, counts, failures, shard list
-    shard_00000/              one directory of `.npy` files per shard (ragged data as flat arrays
-      report.json             + offsets, so only what is valid is stored); report.json marks it finished
-                              and records the work items and sample config it was written with
+    shard_00000/              one directory per shard (ragged data as flat arrays + offsets, so only
+      report.json             what is valid is stored); report.json marks it finished and records the
+      columns.json            work items and sample config it was written with; columns.json describes
+      <name>.npy              the compressed columns; small fields are plain `.npy` (memory-mapped),
+      <name>.z.npy            the bulky ones (agents, map points, targets) zlib-compressed blocks
+      <name>.zidx.npy         (`.z.npy` bytes, `.zidx.npy` [B + 1, 2] row / byte offsets of the blocks)
+
+Compression (schema 3) is lossless: each block's bytes are shuffled by byte plane (all first bytes of
+the values, then all second bytes, ...), map points are first delta-coded along the polyline on their
+integer bit patterns (wrapping int32 arithmetic, so exactly invertible), then zlib'd. A block is what
+one read needs: one sample's agents, one scene's map points, so a random read decompresses a few
+tens of KB, never a whole shard.
 
 Each scene's map segments are stored once per shard (`seg_*`, `scene_*`); a sample keeps the indices
 of its segments (`map_index`) and its frame (`origin`, `origin_z`); its agent-frame map is rebuilt at
@@ -22,6 +31,8 @@ from __future__ import annotations
 import json
 import os
 import shutil
+import socket
+import zlib
 from bisect import bisect_right
 from pathlib import Path
 
@@ -29,7 +40,10 @@ import numpy as np
 
 from unitraj_awta.data.samples import Sample, SampleConfig, gather_segments, map_to_agent_frame
 
-SCHEMA_VERSION = 2
+SCHEMA_VERSION = 3
+COLUMNS = "columns.json"
+#: zlib level: 6 gives within 1 % of 9's size at a third of its time; decoding speed is the same
+ZLIB_LEVEL = 6
 MANIFEST = "manifest.json"
 SHARD_REPORT = "report.json"
 
@@ -48,10 +62,16 @@ def shard_name(index: int) -> str:
     return f"shard_{index:05d}"
 
 
+def tmp_suffix() -> str:
+    """`.tmp-<host>-<pid>`: unique across the machines writing into one shared output."""
+    host = "".join(c for c in socket.gethostname().split(".")[0] if c.isalnum() or c == "-") or "host"
+    return f".tmp-{host}-{os.getpid()}"
+
+
 def write_json_atomic(path: Path, obj: dict) -> None:
     """Write `obj` as JSON under a temporary name, then rename; a failed write (disk full) leaves
     nothing behind and raises `CacheError` naming the file."""
-    tmp = path.with_name(path.name + f".tmp-{os.getpid()}")
+    tmp = path.with_name(path.name + tmp_suffix())
     try:
         with open(tmp, "w") as f:
             json.dump(obj, f, indent=2, sort_keys=True)
@@ -123,19 +143,146 @@ def _pack(samples: list[Sample], cfg: SampleConfig) -> dict[str, np.ndarray]:
     return arrays
 
 
+# ------------------------------------------------------------------------- compressed columns
+
+_INT = {1: np.uint8, 2: np.int16, 4: np.int32, 8: np.int64}
+#: compressed per sample (blocks = the sample's rows), per scene, or as one block per shard
+_Z_PER_SAMPLE = {name: "agent_offsets" for name in _AGENT} | {"map_index": "poly_offsets"}
+_Z_PER_SCENE = ("seg_points",)
+_Z_WHOLE = ("target", "seg_point_offsets")
+#: delta-coded along axis 0 (consecutive map points are close, their bit patterns too)
+_Z_DELTA = ("seg_points",)
+
+
+def _encode_block(arr: np.ndarray, delta: bool) -> bytes:
+    """One block [R, ...] -> zlib bytes of its (delta-coded,) byte-plane-shuffled values."""
+    a = np.ascontiguousarray(arr)
+    w = a.dtype.itemsize
+    if delta and a.shape[0]:
+        iv = a.view(_INT[w]).reshape(a.shape[0], -1)
+        a = np.diff(iv, axis=0, prepend=np.zeros((1, iv.shape[1]), iv.dtype))  # wraps: invertible
+    planes = np.frombuffer(a.tobytes(), np.uint8).reshape(-1, w).T
+    return zlib.compress(planes.tobytes(), ZLIB_LEVEL)
+
+
+def _decode_block(data: bytes, dtype: np.dtype, tail: tuple[int, ...], rows: int, delta: bool) -> np.ndarray:
+    """Inverse of `_encode_block`: bit-identical values [rows, *tail]."""
+    if rows == 0:
+        return np.zeros((0,) + tail, dtype)
+    w = dtype.itemsize
+    raw = np.frombuffer(zlib.decompress(data), np.uint8).reshape(w, -1).T
+    flat = np.ascontiguousarray(raw).view(_INT[w] if delta else dtype)
+    if delta:
+        flat = np.cumsum(flat.reshape(rows, -1), axis=0, dtype=_INT[w]).view(dtype)
+    return flat.reshape((rows,) + tail)
+
+
+def _write_zcolumn(shard_dir: Path, name: str, arr: np.ndarray, row_offsets: np.ndarray) -> dict:
+    """Store `arr` as compressed blocks cut at `row_offsets` [B + 1]; return its columns.json entry."""
+    delta = name in _Z_DELTA
+    rows = np.asarray(row_offsets, np.int64)
+    blocks = [_encode_block(arr[r0:r1], delta) for r0, r1 in zip(rows[:-1], rows[1:])]
+    byte_off = np.concatenate([[0], np.cumsum([len(b) for b in blocks], dtype=np.int64)]).astype(np.int64)
+    np.save(shard_dir / f"{name}.z.npy", np.frombuffer(b"".join(blocks), np.uint8), allow_pickle=False)
+    np.save(shard_dir / f"{name}.zidx.npy", np.stack([rows, byte_off], axis=1), allow_pickle=False)
+    return {"dtype": np.dtype(arr.dtype).str, "shape": list(arr.shape[1:]), "delta": delta}
+
+
+class _ZColumn:
+    """Random access to the rows of a compressed column; keeps the last decoded block (the reads of one
+    scene's samples share its map block)."""
+
+    def __init__(self, shard_dir: Path, name: str, spec: dict):
+        self.name = name
+        self.data = np.load(shard_dir / f"{name}.z.npy", mmap_mode="r", allow_pickle=False)
+        self.index = np.load(shard_dir / f"{name}.zidx.npy", allow_pickle=False)  # [B + 1, 2], small
+        self.starts = self.index[:, 0]
+        self.dtype, self.tail, self.delta = np.dtype(spec["dtype"]), tuple(spec["shape"]), bool(spec["delta"])
+        self._last: tuple[int, np.ndarray | None] = (-1, None)
+
+    def __len__(self) -> int:
+        return int(self.starts[-1])
+
+    def block(self, b: int) -> np.ndarray:
+        if self._last[0] != b:
+            (r0, b0), (r1, b1) = self.index[b], self.index[b + 1]
+            self._last = (b, _decode_block(self.data[b0:b1].tobytes(), self.dtype, self.tail, int(r1 - r0),
+                                           self.delta))
+        return self._last[1]
+
+    def rows(self, r0: int, r1: int) -> np.ndarray:
+        """Rows [r0, r1) (read-only view when inside one block)."""
+        if r1 <= r0:
+            return np.zeros((0,) + self.tail, self.dtype)
+        b = int(np.searchsorted(self.starts, r0, side="right")) - 1
+        if r1 <= self.starts[b + 1]:
+            return self.block(b)[r0 - self.starts[b]:r1 - self.starts[b]]
+        parts = []
+        while r0 < r1:
+            end = min(r1, int(self.starts[b + 1]))
+            parts.append(self.block(b)[r0 - self.starts[b]:end - self.starts[b]])
+            r0, b = end, b + 1
+        return np.concatenate(parts)
+
+    def all(self) -> np.ndarray:
+        return self.rows(0, len(self))
+
+
+def _columns_spec(shard_dir: Path) -> dict:
+    with open(Path(shard_dir) / COLUMNS) as f:
+        return json.load(f)
+
+
+def read_column(shard_dir: str | os.PathLike, name: str) -> np.ndarray:
+    """Any column of a shard as a full array (plain or compressed)."""
+    shard_dir = Path(shard_dir)
+    spec = _columns_spec(shard_dir)
+    if name in spec:
+        return _ZColumn(shard_dir, name, spec[name]).all().copy()
+    return np.load(shard_dir / f"{name}.npy", allow_pickle=False)
+
+
+def rewrite_column(shard_dir: str | os.PathLike, name: str, arr: np.ndarray) -> None:
+    """Replace a column's values in place, same shape and blocks (for repairs and fault-injection tests)."""
+    shard_dir = Path(shard_dir)
+    spec = _columns_spec(shard_dir)
+    if name in spec:
+        rows = np.load(shard_dir / f"{name}.zidx.npy", allow_pickle=False)[:, 0]
+        _write_zcolumn(shard_dir, name, np.asarray(arr, spec[name]["dtype"]), rows)
+    else:
+        np.save(shard_dir / f"{name}.npy", arr, allow_pickle=False)
+
+
+def _save_shard_arrays(shard_dir: Path, arrays: dict[str, np.ndarray]) -> None:
+    """Plain `.npy` for the small fields, compressed blocks for the bulky ones, and columns.json."""
+    seg_point_offsets = arrays["seg_point_offsets"]
+    scene_rows = seg_point_offsets[arrays["scene_seg_start"]]
+    specs = {}
+    for name, arr in arrays.items():
+        if name in _Z_PER_SAMPLE:
+            specs[name] = _write_zcolumn(shard_dir, name, arr, arrays[_Z_PER_SAMPLE[name]])
+        elif name in _Z_PER_SCENE:
+            specs[name] = _write_zcolumn(shard_dir, name, arr, scene_rows)
+        elif name in _Z_WHOLE:
+            specs[name] = _write_zcolumn(shard_dir, name, arr, np.array([0, arr.shape[0]]))
+        else:
+            np.save(shard_dir / f"{name}.npy", arr, allow_pickle=False)
+    with open(shard_dir / COLUMNS, "w") as f:
+        json.dump(specs, f, indent=2, sort_keys=True)
+
+
 def write_shard(out_dir: Path, index: int, samples: list[Sample], cfg: SampleConfig, report: dict) -> Path:
     """Write one shard atomically: a temporary directory renamed to `shard_XXXXX` when complete."""
     out_dir = Path(out_dir)
     final = out_dir / shard_name(index)
-    tmp = out_dir / f"{shard_name(index)}.tmp-{os.getpid()}"
+    tmp = out_dir / f"{shard_name(index)}{tmp_suffix()}"
     if tmp.exists():
         shutil.rmtree(tmp)
     arrays = _pack(samples, cfg)
     report = dict(report, samples_written=len(samples))
     try:
         tmp.mkdir(parents=True)
-        for name, arr in arrays.items():
-            np.save(tmp / f"{name}.npy", arr, allow_pickle=False)
+        _save_shard_arrays(tmp, arrays)
         with open(tmp / SHARD_REPORT, "w") as f:
             json.dump(report, f, indent=2, sort_keys=True)
         if final.exists():  # an unfinished leftover (no report): replace it
@@ -172,10 +319,18 @@ def config_mismatch(expected: dict, found: dict) -> str | None:
 class _Shard:
     def __init__(self, path: Path):
         self.path = path
-        self.arrays = {p.stem: np.load(p, mmap_mode="r", allow_pickle=False) for p in path.glob("*.npy")}
-        self.size = int(self.arrays["target"].shape[0])
+        spec = _columns_spec(path)
+        self.arrays = {p.name[:-4]: np.load(p, mmap_mode="r", allow_pickle=False) for p in path.glob("*.npy")
+                       if not p.name.endswith((".z.npy", ".zidx.npy"))}
+        self.z = {name: _ZColumn(path, name, entry) for name, entry in spec.items()}
+        self.size = int(self.arrays["origin"].shape[0])
         # small and hit on every read: keep in memory
-        self.seg_point_offsets = np.asarray(self.arrays["seg_point_offsets"])
+        self.seg_point_offsets = self.z["seg_point_offsets"].all()
+        self.agent_offsets = np.asarray(self.arrays["agent_offsets"])
+        self.poly_offsets = np.asarray(self.arrays["poly_offsets"])
+
+    def column(self, name: str) -> np.ndarray:
+        return self.z[name].all() if name in self.z else np.asarray(self.arrays[name])
 
 
 class CacheReader:
@@ -235,23 +390,23 @@ class CacheReader:
 
     def __getitem__(self, index: int) -> Sample:
         shard, i = self._locate(int(index))
-        a = shard.arrays
-        a0, a1 = int(a["agent_offsets"][i]), int(a["agent_offsets"][i + 1])
-        p0, p1 = int(a["poly_offsets"][i]), int(a["poly_offsets"][i + 1])
+        a, z = shard.arrays, shard.z
+        a0, a1 = int(shard.agent_offsets[i]), int(shard.agent_offsets[i + 1])
+        p0, p1 = int(shard.poly_offsets[i]), int(shard.poly_offsets[i + 1])
         g = int(a["sample_scene"][i])
-        seg = int(a["scene_seg_start"][g]) + np.asarray(a["map_index"][p0:p1], np.int64)
+        seg = int(a["scene_seg_start"][g]) + np.asarray(z["map_index"].rows(p0, p1), np.int64)
         point_idx, map_offsets = gather_segments(shard.seg_point_offsets, seg)
         origin = np.array(a["origin"][i])
-        map_points = map_to_agent_frame(np.asarray(a["seg_points"][point_idx]) if point_idx.size
-                                        else np.zeros((0, 3), np.float32),
-                                        np.asarray(a["scene_map_center"][g]), origin, float(a["origin_z"][i]))
+        if point_idx.size:
+            lo, hi = int(point_idx.min()), int(point_idx.max()) + 1
+            points = z["seg_points"].rows(lo, hi)[point_idx - lo]
+        else:
+            points = np.zeros((0, 3), np.float32)
+        map_points = map_to_agent_frame(points, np.asarray(a["scene_map_center"][g]), origin, float(a["origin_z"][i]))
+        agents = {name: np.array(z[name].rows(a0, a1)) for name in _AGENT}
         return Sample(
             scenario_id=str(a["scenario_id"][i]), track_id=str(a["track_id"][i]),
-            origin=origin,
-            agent_states=np.array(a["agent_states"][a0:a1]), agent_valid=np.array(a["agent_valid"][a0:a1]),
-            agent_type=np.array(a["agent_type"][a0:a1]), agent_is_sdc=np.array(a["agent_is_sdc"][a0:a1]),
-            agent_future=np.array(a["agent_future"][a0:a1]),
-            agent_future_valid=np.array(a["agent_future_valid"][a0:a1]),
+            origin=origin, **agents,
             map_points=map_points, map_offsets=map_offsets, map_types=np.array(a["seg_types"][seg]),
             object_type=int(a["object_type"][i]), trajectory_type=int(a["trajectory_type"][i]),
             kalman_difficulty=float(a["kalman_difficulty"][i]), mode_label=int(a["mode_label"][i]),
@@ -264,7 +419,7 @@ class CacheReader:
             raise KeyError(f"{name!r} is not a per-sample field; choose from {_FIXED}")
         if not self._shards:
             return np.zeros((0,))
-        return np.concatenate([np.asarray(s.arrays[name]) for s in self._shards])
+        return np.concatenate([s.column(name) for s in self._shards])
 
     def nbytes(self) -> int:
         """Bytes on disk of all shards."""
