@@ -2,6 +2,9 @@
 
 A rerun into an existing --output resumes the very same job only (same source settings, --limit and
 sample config); anything else is refused with the difference named, unless --overwrite.
+--cluster slurm --tasks N spreads the shards over a SLURM job array (submitit; --cluster local runs the
+same array as local processes); `python -m data_prep finalize --output DIR` writes the manifest of such a
+run from its finished shards (the last task does it too).
 ScenarioNet input is read with pickle, which runs code from the files: read only databases you trust."""
 
 from __future__ import annotations
@@ -10,6 +13,7 @@ import argparse
 import json
 import os
 import sys
+from pathlib import Path
 
 from data_prep.presets import PRESETS, sample_config_from_args
 
@@ -31,6 +35,18 @@ def _add_common(p: argparse.ArgumentParser, needs_input: bool) -> None:
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="override any sample-config key, e.g. --set max_agents=16")
     p.add_argument("--no-progress", action="store_true")
+    c = p.add_argument_group("many machines (docs/usage.md: preprocessing on a cluster)")
+    c.add_argument("--cluster", choices=("slurm", "local"), default=None,
+                   help="run as a job array through submitit: slurm, or local processes standing in for machines")
+    c.add_argument("--tasks", type=int, default=None, help="array tasks (shard k goes to task k mod N)")
+    c.add_argument("--partition", default=None, help="SLURM partition")
+    c.add_argument("--time-min", type=int, default=240, help="time limit per task, minutes")
+    c.add_argument("--mem-gb", type=float, default=None, help="memory per task, GB")
+    c.add_argument("--slurm-arg", action="append", default=[], metavar="KEY=VALUE",
+                   help="any other sbatch option, e.g. --slurm-arg account=myproj --slurm-arg qos=normal")
+    c.add_argument("--log-dir", default=None, help="submitit logs (default <output>.submitit/)")
+    c.add_argument("--no-wait", action="store_true",
+                   help="submit and return; the last task writes the manifest")
 
 
 def build_source(args: argparse.Namespace):
@@ -59,6 +75,8 @@ def main(argv: list[str] | None = None) -> int:
         from data_prep.intention_points import main as ip_main
 
         return ip_main(argv[1:])
+    if argv and argv[0] == "finalize":
+        return _finalize_main(argv[1:])
     parser = argparse.ArgumentParser(prog="python -m data_prep", description=__doc__)
     sub = parser.add_subparsers(dest="source", required=True)
     syn = sub.add_parser("synthetic", help="generated multimodal intersection scenes")
@@ -72,6 +90,7 @@ def main(argv: list[str] | None = None) -> int:
          "a pickle runs code from the file)")):
         _add_common(sub.add_parser(name, help=what, description=what), needs_input=True)
     sub.add_parser("intention-points", help="k-means intention points from a cache (see --help)")
+    sub.add_parser("finalize", help="write the manifest of a cluster run from its finished shards (see --help)")
     args = parser.parse_args(argv)
 
     from data_prep.pipeline import run_pipeline
@@ -83,14 +102,61 @@ def main(argv: list[str] | None = None) -> int:
     try:
         cfg = sample_config_from_args(args)
         source = build_source(args)
+        source_args = {k: v for k, v in vars(args).items() if k in ("input", "num_scenes", "seed", "dense", "preset")}
+        if args.cluster:
+            return _run_cluster(args, source, cfg, source_args)
         manifest = run_pipeline(source, args.output, cfg, workers=args.workers, limit=args.limit,
-                                progress=not args.no_progress, overwrite=args.overwrite,
-                                source_args={k: v for k, v in vars(args).items()
-                                             if k in ("input", "num_scenes", "seed", "dense", "preset")})
-    except (OSError, ValueError, CacheError) as exc:  # CacheError, SampleConfigError are ValueErrors
+                                progress=not args.no_progress, overwrite=args.overwrite, source_args=source_args)
+    except (OSError, ValueError, RuntimeError, CacheError) as exc:  # CacheError, SampleConfigError: ValueErrors
         print(f"error: {exc}", file=sys.stderr)
         return 2
     print(json.dumps({"output": args.output, **manifest["counts"]}, indent=2))
+    return 0
+
+
+def _run_cluster(args: argparse.Namespace, source, cfg, source_args: dict) -> int:
+    from data_prep.cluster import run_distributed
+
+    if not args.tasks:
+        raise ValueError("--cluster needs --tasks N (array tasks)")
+    slurm_args = dict(kv.split("=", 1) for kv in args.slurm_arg if "=" in kv)
+    if len(slurm_args) != len(args.slurm_arg):
+        raise ValueError(f"--slurm-arg takes KEY=VALUE, got {args.slurm_arg}")
+    extra = {"time_min": args.time_min}
+    if args.cluster == "slurm":
+        extra.update(partition=args.partition, mem_gb=args.mem_gb, slurm_args=slurm_args)
+    got = run_distributed(source, args.output, cfg, args.tasks, cluster=args.cluster, limit=args.limit,
+                          overwrite=args.overwrite, source_args=source_args, wait=not args.no_wait,
+                          log_dir=args.log_dir, workers=args.workers, **extra)
+    manifest = got.pop("manifest", None)
+    print(json.dumps({"output": args.output, **got, **(manifest["counts"] if manifest else {}),
+                      **({"complete": manifest["complete"]} if manifest else {})}, indent=2))
+    return 0
+
+
+def _finalize_main(argv: list[str]) -> int:
+    from data_prep.pipeline import finalize
+    from unitraj_awta.data.cache import CacheError
+
+    p = argparse.ArgumentParser(prog="python -m data_prep finalize",
+                                description="Write manifest.json of a (cluster) run from its job file and "
+                                "finished shards; names the shards still missing.")
+    p.add_argument("--output", required=True, help="the run's output directory")
+    args = p.parse_args(argv)
+    try:
+        manifest = finalize(os.path.expanduser(args.output))
+    except (OSError, CacheError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    done = {s["name"] for s in manifest["shards"]}
+    print(json.dumps({"output": args.output, "complete": manifest["complete"], **manifest["counts"]}, indent=2))
+    if not manifest["complete"]:
+        job = json.loads((Path(os.path.expanduser(args.output)) / "job.json").read_text())
+        n = -(-job["work_items"] // job["items_per_shard"])
+        missing = [f"shard_{k:05d}" for k in range(n) if f"shard_{k:05d}" not in done]
+        print(f"incomplete: {len(missing)} shard(s) unfinished, e.g. {missing[:5]}; resubmit the same "
+              "command to write them", file=sys.stderr)
+        return 1
     return 0
 
 
