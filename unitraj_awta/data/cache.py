@@ -146,6 +146,7 @@ def _pack(samples: list[Sample], cfg: SampleConfig) -> dict[str, np.ndarray]:
 # ------------------------------------------------------------------------- compressed columns
 
 _INT = {1: np.uint8, 2: np.int16, 4: np.int32, 8: np.int64}
+_UINT = {2: np.uint16, 4: np.uint32, 8: np.uint64}
 #: compressed per sample (blocks = the sample's rows), per scene, or as one block per shard
 _Z_PER_SAMPLE = {name: "agent_offsets" for name in _AGENT} | {"map_index": "poly_offsets"}
 _Z_PER_SCENE = ("seg_points",)
@@ -170,11 +171,17 @@ def _decode_block(data: bytes, dtype: np.dtype, tail: tuple[int, ...], rows: int
     if rows == 0:
         return np.zeros((0,) + tail, dtype)
     w = dtype.itemsize
-    raw = np.frombuffer(zlib.decompress(data), np.uint8).reshape(w, -1).T
-    flat = np.ascontiguousarray(raw).view(_INT[w] if delta else dtype)
+    planes = np.frombuffer(zlib.decompress(data), np.uint8).reshape(w, -1)
+    if w == 1:
+        flat = planes[0]
+    else:  # join the byte planes with shifts (little-endian: plane j holds bits 8j..8j+7), ~3x a transpose
+        u = _UINT[w]
+        flat = planes[0].astype(u)
+        for j in range(1, w):
+            flat |= planes[j].astype(u) << u(8 * j)
     if delta:
-        flat = np.cumsum(flat.reshape(rows, -1), axis=0, dtype=_INT[w]).view(dtype)
-    return flat.reshape((rows,) + tail)
+        flat = np.cumsum(flat.view(_INT[w]).reshape(rows, -1), axis=0, dtype=_INT[w])
+    return flat.view(dtype).reshape((rows,) + tail)
 
 
 def _write_zcolumn(shard_dir: Path, name: str, arr: np.ndarray, row_offsets: np.ndarray) -> dict:

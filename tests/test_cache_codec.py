@@ -1,0 +1,86 @@
+"""The compressed cache columns (schema 3): bit-exact round trip of any value, block access, sizes."""
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from data_prep.av2 import Av2Source
+from data_prep.pipeline import run_pipeline
+from data_prep.presets import PRESETS
+from data_prep.synthetic import SyntheticSource
+from unitraj_awta.data import cache
+from unitraj_awta.data.cache import CacheError, CacheReader, read_column, rewrite_column
+from unitraj_awta.data.samples import SampleConfig
+
+AV2 = Path("/work/shared/data/av2")
+
+
+@pytest.mark.parametrize("dtype", [np.float32, np.float64, np.int8, np.int16, np.int32, np.int64, bool])
+@pytest.mark.parametrize("delta", [False, True])
+def test_blocks_round_trip_bit_exact(dtype, delta):
+    rng = np.random.default_rng(1)
+    if np.dtype(dtype).kind == "f":
+        a = (rng.normal(size=(50, 7, 3)) * 10.0 ** rng.integers(-30, 30, (50, 7, 3))).astype(dtype)
+        a.flat[:6] = [np.nan, np.inf, -np.inf, -0.0, np.finfo(dtype).max, np.finfo(dtype).tiny]
+    elif dtype is bool:
+        a = rng.random((50, 7, 3)) < 0.3
+    else:
+        info = np.iinfo(dtype)
+        a = rng.integers(info.min, info.max, (50, 7, 3), dtype=dtype, endpoint=True)
+    got = cache._decode_block(cache._encode_block(a, delta), a.dtype, a.shape[1:], a.shape[0], delta)
+    assert got.dtype == a.dtype and got.shape == a.shape
+    assert got.tobytes() == a.tobytes()  # bits, not values: NaN payloads and -0.0 survive too
+    empty = cache._decode_block(cache._encode_block(a[:0], delta), a.dtype, a.shape[1:], 0, delta)
+    assert empty.shape == (0, 7, 3)
+
+
+def test_column_rows_across_blocks_and_rewrite(tmp_path):
+    a = np.arange(40 * 3, dtype=np.float32).reshape(40, 3) * 0.37
+    spec = cache._write_zcolumn(tmp_path, "seg_points", a, np.array([0, 5, 5, 17, 40]))  # one block empty
+    (tmp_path / cache.COLUMNS).write_text(json.dumps({"seg_points": spec}))
+    col = cache._ZColumn(tmp_path, "seg_points", spec)
+    for r0, r1 in [(0, 5), (5, 17), (3, 30), (0, 40), (39, 40), (7, 7)]:
+        np.testing.assert_array_equal(col.rows(r0, r1), a[r0:r1])
+    b = a.copy()
+    b[20, 1] = 1e30
+    rewrite_column(tmp_path, "seg_points", b)
+    np.testing.assert_array_equal(read_column(tmp_path, "seg_points"), b)
+    assert (np.load(tmp_path / "seg_points.zidx.npy")[:, 0] == [0, 5, 5, 17, 40]).all()  # same blocks
+
+
+def test_shard_layout_compresses_the_bulky_columns(tmp_path):
+    run_pipeline(SyntheticSource(3, dense=True), tmp_path, SampleConfig(**PRESETS["wayformer"]), progress=False)
+    shard = tmp_path / "shard_00000"
+    spec = json.loads((shard / cache.COLUMNS).read_text())
+    assert set(spec) == set(cache._Z_PER_SAMPLE) | set(cache._Z_PER_SCENE) | set(cache._Z_WHOLE)
+    assert not (shard / "agent_states.npy").exists() and (shard / "origin.npy").exists()
+    assert not list(shard.glob("*.pkl"))
+    reader = CacheReader(tmp_path)
+    plain = sum(read_column(shard, p.name.split(".")[0]).nbytes for p in shard.glob("*.npy")
+                if not p.name.endswith(".zidx.npy"))
+    assert reader.nbytes() < 0.45 * plain  # what schema 2 stored: the same arrays uncompressed
+
+
+def test_old_schema_cache_gets_the_clear_error(tmp_path):
+    run_pipeline(SyntheticSource(2), tmp_path, SampleConfig(max_polylines=64), progress=False)
+    m = json.loads((tmp_path / "manifest.json").read_text())
+    assert m["schema_version"] == cache.SCHEMA_VERSION == 3
+    m["schema_version"] = 2
+    (tmp_path / "manifest.json").write_text(json.dumps(m))
+    with pytest.raises(CacheError, match="'schema_version': cache has 2, this code reads 3; rebuild the cache"):
+        CacheReader(tmp_path)
+    job = json.loads((tmp_path / "job.json").read_text())
+    job["schema_version"] = 2
+    (tmp_path / "job.json").write_text(json.dumps(job))
+    with pytest.raises(CacheError, match="'schema_version': cache has 2, this run asks for 3.*--overwrite"):
+        run_pipeline(SyntheticSource(2), tmp_path, SampleConfig(max_polylines=64), progress=False)
+
+
+@pytest.mark.skipif(not AV2.is_dir(), reason="shared AV2 sample missing")
+@pytest.mark.parametrize("preset", ["wayformer", "mtr"])
+def test_real_av2_cache_is_at_most_half_the_raw_bytes(tmp_path, preset):
+    run_pipeline(Av2Source(AV2), tmp_path, SampleConfig(**PRESETS[preset]), progress=False)
+    raw = sum(p.stat().st_size for p in AV2.rglob("*") if p.is_file())
+    assert CacheReader(tmp_path).nbytes() <= 0.5 * raw
