@@ -58,7 +58,7 @@ def sizes(raw: Path, make_source, preset: str, out: Path, what: str) -> dict:
     run_pipeline(make_source(), out, SampleConfig(**PRESETS[preset]), progress=False)
     reader = CacheReader(out)
     raw_b, cache_b = _dir_bytes(raw), reader.nbytes()
-    return {"input": what, "preset": preset, "samples": len(reader), "raw_bytes": raw_b, "cache_bytes": cache_b,
+    return {"kind": "size", "input": what, "preset": preset, "samples": len(reader), "raw_bytes": raw_b, "cache_bytes": cache_b,
             "cache_over_raw": cache_b / raw_b, "uncompressed_over_raw": _uncompressed_bytes(out) / raw_b,
             "bytes_per_sample": cache_b / max(len(reader), 1)}
 
@@ -80,7 +80,7 @@ def reads(preset: str, scenes: int, n: int, tmp: Path, step: dict | None) -> dic
     run_pipeline(SyntheticSource(scenes, dense=True), out, SampleConfig(**PRESETS[preset]), progress=False)
     reader, ds = CacheReader(out), SampleDataset(str(out))
     order = np.random.default_rng(0).permutation(len(reader) * 3) % len(reader)
-    row = {"preset": preset, "samples": len(reader),
+    row = {"kind": "reads", "preset": preset, "samples": len(reader),
            "reader_reads_per_s": _rate(reader.__getitem__, n, order),
            "dataset_reads_per_s": _rate(ds.__getitem__, n, order)}
     if step:

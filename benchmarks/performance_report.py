@@ -54,6 +54,7 @@ DATA = "python -m benchmarks.bench_data --scenes 48"
 READERS = "python -m benchmarks.bench_readers --scenes 30"
 LOSSES = "python -m benchmarks.bench_losses"
 MODELS = "python -m benchmarks.bench_models --bf16"
+CACHE = "python -m benchmarks.bench_cache --scenes 12 --reads 400"
 
 GOALS = [
     Goal("cache", "bytes / sample, Wayformer sizes", "data", DATA, _get("vs_unitraj", preset="wayformer"),
@@ -72,7 +73,15 @@ GOALS = [
       for preset in ("wayformer", "mtr")],
     *[Goal("preprocessing", f"{src} cache / raw bytes, {preset} sizes", "readers", READERS,
            _get("cache_over_raw", source=src, preset=preset), "x raw", "raw files", "<= 0.5x", lambda v: v <= 0.5)
-      for src in ("av2", "womd", "scenarionet") for preset in ("wayformer", "mtr")],
+      for src in ("scenarionet",) for preset in ("wayformer", "mtr")],  # av2, womd: bench_cache
+    *[Goal("cache", f"{src} cache / raw bytes, {preset} sizes", "cache", CACHE,
+           _get("cache_over_raw", kind="size", input=src, preset=preset), "x raw", "raw files", "<= 0.5x",
+           lambda v: v <= 0.5)
+      for src in ("av2 (real sample)", "womd (real sample)", "av2 (synthetic export)", "womd (synthetic export)")
+      for preset in ("wayformer", "mtr")],
+    *[Goal("loader", f"random reads (with features) / training-step consumption, {preset} paper size", "cache",
+           CACHE, _get("reads_over_cpu_step", kind="reads", preset=preset), "x", "fp32 step on this CPU", ">= 10x",
+           lambda v: v >= 10.0) for preset in ("wayformer", "mtr")],
     *[Goal("loss", f"aWTA objective fwd+bwd, {case} shapes, K = {K}, {th} thread{'s' if th > 1 else ''}: "
            "ours / official WTA path", "losses", LOSSES,
            _get("ours_over_official_wta", case=case, K=K, threads=th), "x (time)",

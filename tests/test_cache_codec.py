@@ -84,3 +84,22 @@ def test_real_av2_cache_is_at_most_half_the_raw_bytes(tmp_path, preset):
     run_pipeline(Av2Source(AV2), tmp_path, SampleConfig(**PRESETS[preset]), progress=False)
     raw = sum(p.stat().st_size for p in AV2.rglob("*") if p.is_file())
     assert CacheReader(tmp_path).nbytes() <= 0.5 * raw
+
+
+def test_performance_report_judges_the_cache_rows(tmp_path):
+    from benchmarks import performance_report
+
+    rows = [{"kind": "size", "input": "av2 (real sample)", "preset": "wayformer", "cache_over_raw": 0.4},
+            {"kind": "size", "input": "av2 (real sample)", "preset": "mtr", "cache_over_raw": 0.6},
+            {"kind": "reads", "preset": "wayformer", "reads_over_cpu_step": 62.0}]
+    (tmp_path / "cache.json").write_text(json.dumps({"meta": {"machine": "cpu-x", "date": "d"}, "rows": rows}))
+    lines = performance_report.build(tmp_path).splitlines()
+    row = {m: next(ln for ln in lines if m in ln) for m in (
+        "av2 (real sample) cache / raw bytes, wayformer", "av2 (real sample) cache / raw bytes, mtr",
+        "training-step consumption, wayformer", "training-step consumption, mtr")}
+    assert "0.4 x raw" in row["av2 (real sample) cache / raw bytes, wayformer"] and "**yes**" in row[
+        "av2 (real sample) cache / raw bytes, wayformer"]
+    assert "**no**" in row["av2 (real sample) cache / raw bytes, mtr"]
+    assert "62 x" in row["training-step consumption, wayformer"] and "**yes**" in row[
+        "training-step consumption, wayformer"]
+    assert "no row" in row["training-step consumption, mtr"]
