@@ -10,8 +10,8 @@ submitter when it waits, or by `python -m data_prep finalize --output DIR`. Resu
 command submits only the tasks that still have unfinished shards. The files end byte-identical to a
 one-machine run of the same job.
 
-Why submitit + SLURM: SLURM is the scheduler of the academic clusters this field trains on (UniTraj,
-MTR and the aWTA code are run there), job arrays are its native unit for N independent tasks, and
+Why submitit + SLURM: SLURM is the scheduler of the academic clusters this field trains on (our own
+training goes there through Hydra), job arrays are its native unit for N independent tasks, and
 submitit is already our Hydra launcher (`hydra-submitit-launcher`), so nothing new is installed; its
 `LocalExecutor` runs the same code path as processes on one machine, which is what the tests use.
 """
