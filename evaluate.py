@@ -18,6 +18,7 @@ import numpy as np
 import torch
 from omegaconf import DictConfig, OmegaConf
 
+from data_prep.splits import synthetic_split_maker
 from unitraj_awta.checkpoints import CheckpointError
 from unitraj_awta.data.cache import CacheError
 from unitraj_awta.module import datamodule_for, load_module
@@ -81,7 +82,8 @@ def format_table(metrics: dict[str, float]) -> str:
 def evaluate(cfg: DictConfig) -> dict[str, float]:
     """Validation metrics of ``cfg.ckpt_path`` on ``cfg.data`` (merged into the checkpoint's data config)."""
     module = load_module(cfg.ckpt_path, breakdowns=bool(cfg.breakdowns))
-    datamodule = datamodule_for(module, OmegaConf.to_container(cfg.data, resolve=True))
+    datamodule = datamodule_for(module, OmegaConf.to_container(cfg.data, resolve=True),
+                                prepare_for=synthetic_split_maker)
     callbacks = [PredictionWriter(cfg.predictions)] if cfg.save_predictions else []
     trainer = L.Trainer(**OmegaConf.to_container(cfg.trainer, resolve=True), logger=False, callbacks=callbacks,
                         enable_checkpointing=False, enable_model_summary=False)

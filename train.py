@@ -26,6 +26,7 @@ from hydra.types import RunMode
 from hydra.utils import instantiate
 from omegaconf import DictConfig, OmegaConf
 
+from data_prep.splits import synthetic_split_maker
 from unitraj_awta.checkpoints import CheckpointError, verify_checkpoint
 from unitraj_awta.config_checks import ConfigError, check_train_config
 from unitraj_awta.data.cache import CacheError
@@ -116,7 +117,8 @@ def train(cfg: DictConfig) -> dict:
     run_dir.mkdir(parents=True, exist_ok=True)
     L.seed_everything(int(cfg.seed), workers=True, verbose=False)
 
-    datamodule = instantiate(cfg.data)
+    # the synthetic split is created by data_prep (the library never imports it), on first use
+    datamodule = instantiate(cfg.data, prepare=synthetic_split_maker(OmegaConf.to_container(cfg.data, resolve=True)))
     fill_intention_points(cfg, datamodule)
     module = ForecastModule.from_config(cfg)
     logger = build_logger(cfg)

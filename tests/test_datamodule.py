@@ -4,6 +4,7 @@ import numpy as np
 import torch
 
 from data_prep.pipeline import run_pipeline
+from data_prep.splits import synthetic_split_maker
 from data_prep.synthetic import SyntheticSource
 from unitraj_awta.data.datamodule import ForecastDataModule
 from unitraj_awta.data.dataset import SampleDataset, collate_samples
@@ -33,9 +34,11 @@ def test_collate_pads_to_batch_max_with_masks(tmp_path):
 
 
 def test_datamodule_creates_synthetic_split_and_loads(tmp_path):
-    dm = ForecastDataModule(train_dir=str(tmp_path / "tr"), val_dir=str(tmp_path / "va"),
-                            sample=CFG.to_dict(), synthetic={"train_scenes": 4, "val_scenes": 2, "seed": 0},
-                            batch_size=3, agent_feat_dim=39, map_feat_dim=29, past_len=21, future_len=60)
+    data = {"train_dir": str(tmp_path / "tr"), "val_dir": str(tmp_path / "va"), "sample": CFG.to_dict(),
+            "synthetic": {"train_scenes": 4, "val_scenes": 2, "seed": 0}}
+    dm = ForecastDataModule(**data, prepare=synthetic_split_maker(data), batch_size=3, agent_feat_dim=39,
+                            map_feat_dim=29, past_len=21, future_len=60)
+    assert not (tmp_path / "tr").exists()  # nothing is built before Lightning's prepare_data hook
     dm.prepare_data()
     dm.setup("fit")
     batch = next(iter(dm.train_dataloader()))
@@ -50,3 +53,12 @@ def test_declared_dims_must_match(tmp_path):
 
     with pytest.raises(ValueError, match="agent_feat_dim=40"):
         ForecastDataModule(train_dir="x", val_dir="y", sample=CFG.to_dict(), agent_feat_dim=40)
+
+
+def test_datamodule_without_prepare_hook_builds_nothing(tmp_path):
+    """The library never builds a cache: with no hook a synthetic block is ignored and a missing cache fails."""
+    dm = ForecastDataModule(train_dir=str(tmp_path / "tr"), val_dir=str(tmp_path / "va"), sample=CFG.to_dict(),
+                            synthetic={"train_scenes": 4, "val_scenes": 2, "seed": 0})
+    dm.prepare_data()
+    assert not (tmp_path / "tr").exists()
+    assert synthetic_split_maker({"train_dir": "a", "val_dir": "b", "sample": {}, "synthetic": None}) is None

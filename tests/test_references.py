@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from benchmarks.references import REFERENCES, attainable_gain, reference_forecasts, summary
-from unitraj_awta.data.datamodule import ensure_synthetic_split
+from data_prep.splits import ensure_synthetic_split
 from unitraj_awta.data.samples import SampleConfig
 
 

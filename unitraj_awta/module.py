@@ -14,7 +14,7 @@ import json
 import math
 import random
 import time
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
 
@@ -291,10 +291,13 @@ def load_module(ckpt_path: str | Path, map_location: str | torch.device = "cpu",
                                                **overrides)
 
 
-def datamodule_for(module: ForecastModule, overrides: Mapping[str, Any] | None = None) -> L.LightningDataModule:
+def datamodule_for(module: ForecastModule, overrides: Mapping[str, Any] | None = None,
+                   prepare_for: Callable[[Mapping[str, Any]], Callable[[], None] | None] | None = None,
+                   ) -> L.LightningDataModule:
     """The datamodule of the run a checkpoint came from, with `overrides` (non-None values) merged into
-    its data config, e.g. ``{"val_dir": "data/av2/val", "val_batch_size": 64}``. With an explicit
-    ``val_dir`` no synthetic split is generated."""
+    its data config, e.g. ``{"val_dir": "data/av2/val", "val_batch_size": 64}``. `prepare_for(data_cfg)`
+    gives the datamodule's ``prepare`` hook (the entry point's, e.g. data_prep's synthetic split maker);
+    with an explicit ``val_dir`` the config's synthetic block is dropped, so no split is generated."""
     cfg = dict(module.hparams.data or {})
     if not cfg:
         raise ValueError("the checkpoint holds no data config; pass a full data config instead")
@@ -302,7 +305,8 @@ def datamodule_for(module: ForecastModule, overrides: Mapping[str, Any] | None =
     if overrides.get("val_dir"):
         overrides.setdefault("synthetic", None)  # an explicit cache: never generate one
     cfg.update(overrides)
-    return instantiate(cfg)
+    prepare = prepare_for(cfg) if prepare_for is not None else None
+    return instantiate(cfg, prepare=prepare)
 
 
 class MetricsFileWriter(L.Callback):

@@ -162,12 +162,12 @@ def plot_training_curves(history: str | Path, out: str | Path, num_modes: int = 
 @torch.no_grad()
 def render_checkpoint(ckpt_path: str | Path, n: int = 16, out: str | Path = "plots",
                       data_overrides: dict | None = None, device: str = "cpu") -> list[Path]:
-    """Plot the first `n` validation samples of the data a checkpoint was trained on (or `data_overrides`)."""
+    """Plot the first `n` validation samples of the data a checkpoint was trained on (or `data_overrides`);
+    the cache must exist (a synthetic split is made by `python train.py` / data_prep, not here)."""
     from unitraj_awta.module import datamodule_for, load_module
 
     module = load_module(ckpt_path, map_location=device).eval()
     dm = datamodule_for(module, data_overrides)
-    dm.prepare_data()
     dm.setup("validate")
     paths: list[Path] = []
     for batch in dm.val_dataloader():

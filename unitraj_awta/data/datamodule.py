@@ -1,8 +1,8 @@
-"""`LightningDataModule` over sample caches (and, for synthetic data, the split it creates if missing)."""
+"""`LightningDataModule` over sample caches (built by data_prep; the library never builds one)."""
 
 from __future__ import annotations
 
-import logging
+from collections.abc import Callable
 from pathlib import Path
 
 import lightning as L
@@ -14,32 +14,6 @@ from unitraj_awta.data.features import MAP_FEAT_DIM, FeatureConfig
 from unitraj_awta.data.features import agent_feat_dim as feat_dim_for
 from unitraj_awta.data.sample_checks import check_sample_config
 from unitraj_awta.data.samples import SampleConfig
-
-log = logging.getLogger(__name__)
-
-
-def ensure_synthetic_split(cache_dir: str | Path, num_scenes: int, seed: int, cfg: SampleConfig,
-                           workers: int = 1) -> None:
-    """Create (or finish) a synthetic cache at `cache_dir` unless a complete one is there."""
-    from data_prep.pipeline import run_pipeline
-    from data_prep.synthetic import SyntheticSource
-
-    manifest = Path(cache_dir) / "manifest.json"
-    if manifest.is_file():
-        import json
-
-        found = json.loads(manifest.read_text())
-        args = found.get("source_args", {})
-        if (found.get("source") != "synthetic" or args.get("num_scenes") != num_scenes
-                or args.get("seed") != seed):
-            raise ValueError(f"{cache_dir} holds another split ({found.get('source')}, "
-                             f"num_scenes={args.get('num_scenes')}, seed={args.get('seed')}); asked for "
-                             f"num_scenes={num_scenes}, seed={seed}: use another data dir or delete it")
-        if found.get("complete"):
-            return
-    log.info("creating synthetic split %s (%d scenes, seed %d)", cache_dir, num_scenes, seed)
-    run_pipeline(SyntheticSource(num_scenes, seed=seed), cache_dir, cfg, workers=workers, progress=False,
-                 source_args={"num_scenes": num_scenes, "seed": seed})
 
 
 def empty_cache_message(cache_dir: str | Path, split: str, manifest: dict) -> str:
@@ -59,13 +33,15 @@ class ForecastDataModule(L.LightningDataModule):
     Args:
         train_dir, val_dir, test_dir: cache directories (test optional).
         sample: the sample config the caches must have been built with (refused otherwise).
-        synthetic: if set ({train_scenes, val_scenes, seed}), missing caches are generated.
+        prepare: called by `prepare_data` (once per node, before the loaders): the entry point's hook
+            that creates missing caches, e.g. data_prep.splits.synthetic_split_maker(cfg.data).
+            The data config's ``synthetic`` block is read by that hook, not here.
         agent_feat_dim, map_feat_dim, past_len, future_len: declared feature sizes that models read
             from the data config; checked against the sample config here.
     """
 
     def __init__(self, train_dir: str, val_dir: str, sample: dict, test_dir: str | None = None,
-                 features: dict | None = None, synthetic: dict | None = None, batch_size: int = 32,
+                 features: dict | None = None, prepare: Callable[[], None] | None = None, batch_size: int = 32,
                  val_batch_size: int | None = None, num_workers: int = 0, pin_memory: bool = False,
                  persistent_workers: bool = False, shuffle: bool = True, drop_last: bool = False,
                  agent_feat_dim: int | None = None, map_feat_dim: int | None = None,
@@ -81,7 +57,7 @@ class ForecastDataModule(L.LightningDataModule):
             if got is not None and int(got) != want:
                 raise ValueError(f"data.{key}={got} disagrees with the sample config (needs {want})")
         self.dirs = {"train": train_dir, "val": val_dir, "test": test_dir}
-        self.synthetic = dict(synthetic) if synthetic else None
+        self.prepare = prepare
         self.batch_size = batch_size
         self.val_batch_size = val_batch_size or batch_size
         self.loader_kw = {"num_workers": num_workers, "pin_memory": pin_memory,
@@ -91,13 +67,8 @@ class ForecastDataModule(L.LightningDataModule):
         self.datasets: dict[str, SampleDataset] = {}
 
     def prepare_data(self) -> None:
-        if self.synthetic is None:
-            return
-        seed = int(self.synthetic.get("seed", 0))
-        ensure_synthetic_split(self.dirs["train"], int(self.synthetic["train_scenes"]), seed, self.sample)
-        # a different seed for validation so no scene is shared
-        ensure_synthetic_split(self.dirs["val"], int(self.synthetic["val_scenes"]), seed + 1_000_003,
-                               self.sample)
+        if self.prepare is not None:
+            self.prepare()
 
     def _dataset(self, split: str) -> SampleDataset:
         if split not in self.datasets:
