@@ -31,7 +31,7 @@ train: install
 	$(BIN)/python train.py
 
 lint: install
-	$(BIN)/ruff check unitraj_awta data_prep tests benchmarks train.py evaluate.py
+	$(BIN)/ruff check unitraj_awta data_prep studies tests benchmarks train.py evaluate.py
 
 bench: install
 	$(BIN)/python -m benchmarks.run_all
@@ -42,25 +42,14 @@ bench-gpu: install
 	$(BIN)/python -m benchmarks.gpu_step
 	$(BIN)/python -m benchmarks.performance_report
 
-# The WTA-family study (issue 13 budget): 4,000 training / 600 validation scenes (426 optimizer steps of 32
-# per epoch), 30 epochs, seeds 0-2; aWTA with the official schedule (T0 10 m, rho 0.834 per epoch) and the
-# paper's rule (awta_auto: T0=auto, cool_by 0.66); resumable (finished runs are skipped, killed ones
-# resume), 2 runs at a time, one thread each. CPU cost at the speed of main a3ad1ba (2-core machine, 0.26 s
-# per step for Wayformer-tiny, 0.66 s for MTR-tiny, issue 13): ~1.0 CPU-hour a Wayformer-tiny run, ~2.5 an
-# MTR-tiny run, ~0.2 an mlp_reference run. `run` (3 models x 6 losses x 3 seeds) ~67 CPU-hours, the grid
-# ~24, the L2 ablation ~6, MTR-tiny 64 queries + NMS ~9: ~106 CPU-hours in all (~53 hours of wall time
-# on 2 cores); item 3's speed-up divides it. `study-report` rebuilds docs/study from the finished runs.
-STUDY := $(BIN)/python -m benchmarks.study_wta
-study: install
-	$(STUDY) run
-	$(STUDY) run --models wayformer_tiny --losses wta awta --set loss.regression=l2 --tag _l2
-	$(STUDY) grid --models wayformer_tiny
-	$(STUDY) run --models mtr_tiny_nms --losses wta --set loss.assign=anchor --tag _anchor
-	$(BIN)/python -m benchmarks.free_hypotheses
-	$(STUDY) report
+# The WTA-family study (issue 13 budget; run list and CPU cost: studies/plan.py, studies/wta.py):
+# ~106 CPU-hours in all on a 2-core machine, resumable. `study-report` rebuilds docs/study from the
+# finished runs that have a local checkpoint.
+study: install ## the WTA-family study, every run of studies/plan.py (resumable), then its report
+	$(BIN)/python -m studies.plan
 
-study-report: install
-	$(STUDY) report
+study-report: install ## rebuild docs/study and BENCHMARKS.md's study tables from the finished runs
+	$(BIN)/python -m studies.wta report
 
 clean:
 	rm -rf $(VENV) outputs multirun

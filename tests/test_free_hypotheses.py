@@ -5,7 +5,7 @@ import math
 import pytest
 import torch
 
-from benchmarks.free_hypotheses import anneal, futures_spread, split_temperature, temperatures
+from studies.free_hypotheses import anneal, futures_spread, split_temperature, temperatures
 
 
 def fan(scale: float = 1.0) -> tuple[torch.Tensor, torch.Tensor]:

@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-from benchmarks.references import REFERENCES, attainable_gain, reference_forecasts, summary
 from data_prep.splits import ensure_synthetic_split
+from studies.references import REFERENCES, attainable_gain, reference_forecasts, summary
 from unitraj_awta.data.samples import SampleConfig
 
 

@@ -1,0 +1,53 @@
+"""The study's run list (`make study` = ``python -m studies.plan``): each step is one `studies.wta` or
+`studies.free_hypotheses` command line; every step is resumable (finished runs are skipped).
+
+    python -m studies.plan            # every step, in order
+    python -m studies.plan --dry-run  # print them
+
+Budget (issue 13): 4,000 training / 600 validation scenes (426 optimizer steps of 32 per epoch), 30 epochs,
+seeds 0-2; aWTA with the official schedule (T0 10 m, rho 0.834 per epoch) and the paper's rule (awta_auto:
+T0=auto, cool_by 0.66); 2 runs at a time, one thread each. CPU cost at the speed of main a3ad1ba (2-core
+machine, 0.26 s per step for Wayformer-tiny, 0.66 s for MTR-tiny, issue 13): ~1.0 CPU-hour a
+Wayformer-tiny run, ~2.5 an MTR-tiny run, ~0.2 an mlp_reference run. `run` (3 models x 6 losses x 3 seeds)
+~67 CPU-hours, the grid ~24, the L2 ablation ~6, MTR-tiny 64 queries + NMS ~9: ~106 CPU-hours in all
+(~53 hours of wall time on 2 cores).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+from studies import free_hypotheses, wta
+
+#: (module, argv) steps: the table, the L2 ablation, the T0 x rho grid, MTR with anchors, free hypotheses, report
+PLAN: list[tuple[str, list[str]]] = [
+    ("wta", ["run"]),
+    ("wta", ["run", "--models", "wayformer_tiny", "--losses", "wta", "awta", "--set", "loss.regression=l2",
+             "--tag", "_l2"]),
+    ("wta", ["grid", "--models", "wayformer_tiny"]),
+    ("wta", ["run", "--models", "mtr_tiny_nms", "--losses", "wta", "--set", "loss.assign=anchor",
+             "--tag", "_anchor"]),
+    ("free_hypotheses", []),
+    ("wta", ["report"]),
+]
+
+MAINS = {"wta": wta.main, "free_hypotheses": free_hypotheses.main}
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--dry-run", action="store_true", help="print the steps, run nothing")
+    args = ap.parse_args(argv)
+    for module, step in PLAN:
+        print(f"python -m studies.{module} {' '.join(step)}", flush=True)
+        if args.dry_run:
+            continue
+        rc = MAINS[module](step)
+        if rc:
+            return rc
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,643 @@
+"""The WTA-family study on synthetic multimodal scenes (issue 7, part 1), resumable run by run.
+
+    python -m studies.wta run    [--models wayformer_tiny mtr_tiny mlp_reference]
+                                          [--losses wta rwta ewta dac awta awta_auto]
+                                          [--seeds 0 1 2] [--epochs 30] [--parallel 2]
+    python -m studies.wta report [--out docs/study]
+
+`run` launches one `train.py -m` job per (model, loss, seed) that has no `metrics.json` yet (a Hydra
+multirun of one job each, so each run is its own process and its own folder under
+`studies/results/wta/`; a killed run restarts from its `last.ckpt`). All runs share one synthetic
+split (seed 0; 4,000 training scenes = about 13.6k samples, 426 optimizer steps of 32 per epoch) and
+one budget (epochs, batch size). aWTA runs twice: ``awta`` with the official schedule (T0 = 10 m,
+rho = 0.834 per epoch: T = 0.05 m at the last of 30 epochs) and ``awta_auto`` with the paper's rule
+(T0 = the hypotheses' mean ADE over the first batches, rho such that T = 0.1 m at 2/3 of training).
+``mlp_reference`` (a plain MLP, `unitraj_awta/models/mlp_reference.py`) trains on mean L2. `report` evaluates every finished run's last
+checkpoint on the validation split and writes the table (mean ± std over seeds), per-branch miss rates,
+learning curves with the temperature, and WTA-vs-aWTA plots of the same scenes.
+
+Definitions used in the table:
+- reference rows (`studies/references.py`): the oracle (the 6 nearest of the generator's own possible
+  futures of each sample), the best single trajectory (the possible future with the least expected
+  FDE under the generator's probabilities) and constant velocity; ``gain`` = a run's fraction of the
+  attainable gain, (CV - minFDE6) / (CV - oracle).
+- effective hypotheses: exp(entropy) of the histogram of which of the 6 kept modes is closest to the
+  ground truth (by FDE) over the validation set; 6 = every mode wins equally often, 1 = one mode wins all.
+- branch covered: some hypothesis ends within 5 m of the true endpoint (looser than MR@2m, which also
+  asks for the right speed profile); per-branch MR uses the generator's branch label (0 = straight,
+  the likeliest, ... 3 = U-turn, the rarest).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import subprocess
+import sys
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+RESULTS = ROOT / "studies" / "results" / "wta"
+DATA = ROOT / "data" / "study"
+COVER_RADIUS = 5.0
+#: study losses that are a loss config plus overrides (run folders are named by the key)
+LOSS_VARIANTS = {"awta_auto": ("awta", ("loss.T0=auto", "loss.T0_auto_batches=50", "loss.cool_by=0.66",
+                                        "loss.T_end=0.1"))}
+#: overrides a model always trains with in the study
+MODEL_SETTINGS = {"mlp_reference": ("loss.regression=l2",)}
+
+
+def run_dir(model: str, loss: str, seed: int, tag: str = "") -> Path:
+    return RESULTS / f"{model}__{loss}{tag}__s{seed}"
+
+
+def study_overrides(args: argparse.Namespace) -> list[str]:
+    """What every run shares: data, budget, logging."""
+    return [
+        f"paths.data_dir={DATA}", "data=synthetic", "data.synthetic.seed=0",
+        f"data.synthetic.train_scenes={args.train_scenes}", f"data.synthetic.val_scenes={args.val_scenes}",
+        f"trainer.max_epochs={args.epochs}", "trainer.enable_progress_bar=false",
+        "trainer.enable_model_summary=false", "logger=csv", "callbacks.plots=null",
+    ]
+
+
+def schedule_overrides(args: argparse.Namespace) -> list[str]:
+    """aWTA's temperature schedule (only aWTA runs get these)."""
+    return [f"loss.T0={args.T0}", f"loss.rho={args.rho}", f"loss.schedule={args.schedule}",
+            f"loss.linear_end={args.epochs}"]
+
+
+def intention_points(args: argparse.Namespace) -> Path:
+    """64 MTR intention points from the study's training split, made once (k-means, seed 0).
+
+    MTR's own points come from AV2 / WOMD motion (up to ~190 m ahead); the synthetic 6 s futures end
+    within ~110 m, so the queries are fitted to the data the study trains on, as a user would do."""
+    from hydra import compose, initialize_config_dir
+
+    with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base=None):
+        data_cfg = compose("train", overrides=study_overrides(args)).data
+    train_dir = Path(data_cfg.train_dir)
+    out = DATA / f"intention_points_64_{train_dir.parent.name}.npz"
+    if not out.is_file():
+        from hydra.utils import instantiate
+
+        instantiate(data_cfg).prepare_data()  # generates the split if missing
+        subprocess.check_call([sys.executable, "-m", "data_prep", "intention-points", "--cache",
+                               str(train_dir), "--k", "64", "--output", str(out), "--seed", "0"], cwd=ROOT)
+    return out
+
+
+def model_overrides(model: str, args: argparse.Namespace) -> list[str]:
+    fixed = list(MODEL_SETTINGS.get(model, ()))
+    return fixed + ([f"model.intention_points={intention_points(args)}"] if model.startswith("mtr") else [])
+
+
+def finished(path: Path, epochs: int) -> bool:
+    """metrics.json is rewritten after every validation: a run is done when it holds the last epoch."""
+    try:
+        return int(json.loads((path / "metrics.json").read_text())["epoch"]) >= epochs - 1
+    except (OSError, ValueError, KeyError):
+        return False
+
+
+def _planned_epochs(path: Path) -> int:
+    """trainer.max_epochs of a run, from the config it wrote (a huge number when unknown)."""
+    from omegaconf import OmegaConf
+
+    try:
+        return int(OmegaConf.load(path / "resolved_config.yaml").trainer.max_epochs)
+    except (OSError, AttributeError, ValueError):
+        return 1 << 30
+
+
+def launch(model: str, loss: str, seed: int, args: argparse.Namespace, extra: tuple[str, ...] = (),
+           tag: str | None = None, model_args: list[str] | tuple[str, ...] = ()) -> tuple[str, int]:
+    """One training run (skipped when finished, resumed from last.ckpt when killed); `model_args` are
+    the model's overrides (`model_overrides`), made once per model before the runs start."""
+    tag = args.tag if tag is None else tag
+    out = run_dir(model, loss, seed, tag)
+    if finished(out, args.epochs):
+        return f"{out.name}: done", 0
+    last = out / "checkpoints" / "last.ckpt"
+    resume = [f"ckpt_path={last}"] if last.is_file() else []
+    base, variant = LOSS_VARIANTS.get(loss, (loss, ()))
+    extra = (*variant, *extra)
+    sched = schedule_overrides(args) if base == "awta" and not any(e.startswith("loss.T0") for e in extra) else []
+    cmd = [sys.executable, "train.py", "-m", f"model={model}", f"loss={base}", f"seed={seed}",
+           *study_overrides(args), *model_args, *sched, *args.set, *extra, *resume,
+           f"hydra.sweep.dir={out.parent}", f"hydra.sweep.subdir={out.name}"]
+    env = dict(os.environ, WANDB_MODE="disabled", OMP_NUM_THREADS="1", MKL_NUM_THREADS="1")
+    out.mkdir(parents=True, exist_ok=True)
+    with open(out / "train.log", "a") as log:
+        rc = subprocess.call(cmd, cwd=ROOT, env=env, stdout=log, stderr=subprocess.STDOUT)
+    return f"{out.name}: {'ok' if rc == 0 else f'failed (rc {rc}, see train.log)'}", rc
+
+
+def _pool(jobs: list, args: argparse.Namespace) -> int:
+    # once per model, here: the threads below must not compose Hydra configs (a global) at the same time
+    per_model = {m: model_overrides(m, args) for m in {j[0] for j in jobs}}
+    with ThreadPoolExecutor(max_workers=args.parallel) as pool:
+        results = list(pool.map(lambda j: launch(*j[:3], args, *j[3:], model_args=per_model[j[0]]), jobs))
+    for line, _ in results:
+        print(line)
+    return 1 if any(rc for _, rc in results) else 0
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    return _pool([(m, lo, s) for s in args.seeds for m in args.models for lo in args.losses], args)
+
+
+def grid_tag(T0: float, rho: float, schedule: str) -> str:
+    return f"_T{T0:g}_rho{rho:g}" if schedule == "exp" else f"_T{T0:g}_linear"
+
+
+def cmd_grid(args: argparse.Namespace) -> int:
+    """aWTA sensitivity: every (T0, rho) of the grid, exponential schedule, plus the linear schedule
+    from each T0; tagged runs `<model>__awta_T<T0>_rho<rho>__s<seed>`."""
+    jobs = []
+    for s in args.seeds:
+        for m in args.models:
+            for T0 in args.T0s:
+                for rho in args.rhos:
+                    # the table's own aWTA run is the grid point at the default schedule
+                    tag = "" if (T0, rho) == (args.T0, args.rho) else grid_tag(T0, rho, "exp")
+                    jobs.append((m, "awta", s, (f"loss.T0={T0}", f"loss.rho={rho}", "loss.schedule=exp"), tag))
+                if args.linear:
+                    jobs.append((m, "awta", s, (f"loss.T0={T0}", "loss.schedule=linear",
+                                                f"loss.linear_end={args.epochs}"), grid_tag(T0, 0, "linear")))
+    return _pool(jobs, args)
+
+
+# ------------------------------------------------------------------------------------------- report
+
+
+def evaluate_run(path: Path) -> dict:
+    """Per-sample validation results of a run's last checkpoint (cached in eval.npz)."""
+    cache = path / "eval.npz"
+    ckpt = path / "checkpoints" / "last.ckpt"
+    if cache.is_file() and (not ckpt.is_file() or cache.stat().st_mtime >= ckpt.stat().st_mtime):
+        ev = dict(np.load(cache))
+        if "cv_fde" in ev:
+            return ev
+    import torch
+
+    from unitraj_awta.metrics import forecasting_metrics
+    from unitraj_awta.module import datamodule_for, load_module
+
+    torch.set_num_threads(1)
+    module = load_module(ckpt).eval()
+    dm = datamodule_for(module, {"synthetic": None, "val_batch_size": 64})
+    dm.setup("validate")
+    parts: dict[str, list] = {k: [] for k in ("minFDE", "minADE", "miss", "brier", "winner", "cover", "label",
+                                              "trajs", "probs", "index", "cv_fde")}
+    with torch.no_grad():
+        for batch in dm.val_dataloader():
+            sel = module.model.select_modes(module.model(batch), k=6)
+            trajs, probs = sel.trajs[..., 0:2].float(), sel.probabilities().float()
+            m = forecasting_metrics(trajs, probs, batch.target[..., 0:2], batch.target_mask)
+            idx = batch.target_final_idx
+            end = batch.target[torch.arange(batch.batch_size), idx, 0:2]
+            fde = torch.linalg.norm(trajs[torch.arange(batch.batch_size), :, idx] - end[:, None], dim=-1)
+            parts["minFDE"].append(m["minFDE"])
+            parts["minADE"].append(m["minADE"])
+            parts["miss"].append(m["miss"].float())
+            parts["brier"].append(m["brier_minFDE"])
+            parts["winner"].append(fde.argmin(-1))
+            parts["cover"].append((fde.min(-1).values < COVER_RADIUS).float())
+            parts["label"].append(batch.mode_label)
+            parts["trajs"].append(trajs)
+            parts["probs"].append(probs)
+            parts["index"].append(batch.sample_index)
+            parts["cv_fde"].append(batch.kalman_difficulty)  # a constant-velocity forecast's FDE
+    out = {k: torch.cat(v).numpy() for k, v in parts.items()}
+    np.savez(cache, **out)
+    return out
+
+
+def epoch_seconds(hist: list[dict]) -> float:
+    """Median over a run's epochs of the training wall time per epoch (NaN if not logged): the median,
+    because an epoch that shared the machine with another job (the report, a test) reads long."""
+    vals = [h["train_epoch_s"] for h in hist if not math.isnan(h.get("train_epoch_s", math.nan))]
+    return float(np.median(vals)) if vals else math.nan
+
+
+def summarise(ev: dict) -> dict[str, float]:
+    hist = np.bincount(ev["winner"], minlength=6) / len(ev["winner"])
+    nz = hist[hist > 0]
+    row = {"minADE6": ev["minADE"].mean(), "minFDE6": ev["minFDE"].mean(), "MR": ev["miss"].mean(),
+           "brier_minFDE6": ev["brier"].mean(), "eff_hyp": float(np.exp(-(nz * np.log(nz)).sum())),
+           "covered": ev["cover"].mean()}
+    for b in range(4):
+        sel = ev["label"] == b
+        row[f"MR_branch{b}"] = ev["miss"][sel].mean() if sel.any() else float("nan")
+        row[f"n_branch{b}"] = int(sel.sum())
+    return {k: float(v) for k, v in row.items()}
+
+
+def _fmt(values: list[float], digits: int = 2) -> str:
+    v = np.array(values, float)
+    if len(v) == 1:
+        return f"{v[0]:.{digits}f}"
+    return f"{v.mean():.{digits}f} ± {v.std(ddof=1):.{digits}f}"
+
+
+def run_settings(path: Path) -> dict:
+    """What a run was: model, loss method and schedule, regression, queries, from its resolved config."""
+    from omegaconf import OmegaConf
+
+    cfg = OmegaConf.load(path / "resolved_config.yaml")
+    loss = cfg.loss
+    T0, rho = loss.get("T0", math.nan), float(loss.get("rho", math.nan))
+    measured = isinstance(T0, str) or loss.get("cool_by") is not None
+    if measured:  # T0=auto / cool_by: the values the run used, from its history (logged every epoch)
+        from unitraj_awta.module import read_history
+
+        last = (read_history(path / "history.csv") or [{}])[-1]
+        T0, rho = last.get("T0", math.nan), last.get("rho", math.nan)
+    return {"method": loss.method, "T0": float(T0), "rho": float(rho), "measured": measured,
+            "schedule": str(loss.get("schedule", "-")), "regression": str(loss.get("regression", "nll")),
+            "assign": str(loss.get("assign", "ade")), "queries": cfg.model.get("num_queries"),
+            "epochs": int(cfg.trainer.max_epochs), "val_dir": str(cfg.data.val_dir)}
+
+
+def is_grid(loss: str) -> bool:
+    """Sensitivity runs (tagged with their schedule) stay out of the main table."""
+    return "_T" in loss
+
+
+def _table(table: dict, cols: list[str], keys: list[tuple[str, str]], epochs: dict) -> list[str]:
+    lines = ["| model | loss | epochs | seeds | " + " | ".join(cols) + " |", "|---|---|---|---|" + "---|" * len(cols)]
+    for key in keys:
+        rows = table[key]
+        lines.append(f"| {key[0]} | {key[1]} | {epochs[key]} | {len(rows)} | " +
+                     " | ".join(_fmt([r[c] for r in rows], 3 if c.startswith(("MR", "cov")) else 2) for c in cols)
+                     + " |")
+    return lines
+
+
+def reference_rows(val_dir: str) -> dict[str, dict[str, float]]:
+    """The reference rows of a synthetic validation split (oracle, best single, constant velocity),
+    cached beside the split as JSON."""
+    from studies import references
+
+    cache = Path(val_dir) / "references.json"
+    if cache.is_file() and cache.stat().st_mtime >= (Path(val_dir) / "manifest.json").stat().st_mtime:
+        return json.loads(cache.read_text())
+    rows = references.summary(references.reference_forecasts(val_dir))
+    tmp = cache.with_suffix(".json.tmp")
+    tmp.write_text(json.dumps(rows, indent=2) + "\n")
+    tmp.replace(cache)
+    return rows
+
+
+def _reference_lines(refs: dict[str, dict[str, float]] | None, cols: list[str], lead: int = 4) -> list[str]:
+    """Table rows of the references: "reference", the name, `lead` - 2 dashes, then `cols` ('-' where a
+    reference has no such value; ``gain`` from the references themselves)."""
+    from studies.references import attainable_gain
+
+    if not refs:
+        return []
+    cv, oracle = refs["constant_velocity"]["minFDE6"], refs["oracle"]["minFDE6"]
+    lines = []
+    for name, row in refs.items():
+        row = {**row, "gain": attainable_gain(row["minFDE6"], cv, oracle)}
+        cells = [f"{row[c]:.{3 if c == 'MR' else 2}f}" if c in row else "-" for c in cols]
+        lines.append("| " + " | ".join(["reference", name] + ["-"] * (lead - 2) + cells) + " |")
+    return lines
+
+
+def ratio_table(table: dict, keys: list[tuple[str, str]]) -> str:
+    """aWTA / WTA per model: the ratio of minFDE6 (and MR) paired by seed, mean ± std over the seeds."""
+    lines = ["| model | aWTA run | seeds paired | minFDE6 aWTA / WTA | MR aWTA / WTA | aWTA better in |",
+             "|---|---|---|---|---|---|"]
+    for model, loss in keys:
+        if not loss.startswith("awta") or (model, "wta") not in table:
+            continue
+        wta = {r["seed"]: r for r in table[(model, "wta")]}
+        pairs = [(r, wta[r["seed"]]) for r in table[(model, loss)] if r["seed"] in wta]
+        if not pairs:
+            continue
+        fde = [a["minFDE6"] / w["minFDE6"] for a, w in pairs]
+        mr = [a["MR"] / w["MR"] if w["MR"] > 0 else math.nan for a, w in pairs]
+        lines.append(f"| {model} | {loss} | {len(pairs)} | {_fmt(fde, 3)} | {_fmt(mr, 3)} | "
+                     f"{sum(f < 1 for f in fde)} of {len(pairs)} seeds |")
+    return "\n".join(lines)
+
+
+def _histories(evals: dict, model: str, loss: str) -> list[list[dict]]:
+    from unitraj_awta.module import read_history
+
+    return [read_history(run_dir(model, loss, int(s[1:])) / "history.csv")
+            for (m, lo, s) in evals if m == model and lo == loss]
+
+
+def cmd_report(args: argparse.Namespace) -> int:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from studies.references import attainable_gain
+    from unitraj_awta.module import read_history
+
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    runs = sorted(p for p in RESULTS.glob("*__*__s*") if finished(p, _planned_epochs(p)))
+    if not runs:
+        print(f"no finished runs under {RESULTS}; run `python -m studies.wta run` first")
+        return 1
+    # git holds only metrics.json, history.csv and resolved_config.yaml per run: the per-sample tables
+    # need each run's local checkpoint (or its eval.npz)
+    local = [p for p in runs if (p / "checkpoints" / "last.ckpt").is_file() or (p / "eval.npz").is_file()]
+    if not local:
+        print(f"{len(runs)} finished runs under {RESULTS}, none with a local checkpoint or eval.npz (git keeps "
+              "only metrics.json, history.csv and resolved_config.yaml): the report evaluates checkpoints, "
+              "so train the runs here first (`make study`)")
+        return 1
+    if len(local) < len(runs):
+        print(f"skipping {len(runs) - len(local)} finished runs without a local checkpoint: "
+              + ", ".join(p.name for p in runs if p not in local))
+    runs = local
+    table: dict[tuple[str, str], list[dict]] = {}
+    settings: dict[tuple[str, str], dict] = {}
+    evals = {}
+    for p in runs:
+        model, loss, seed = p.name.split("__")
+        ev = evaluate_run(p)
+        evals[(model, loss, seed)] = ev
+        row = summarise(ev)
+        hist = read_history(p / "history.csv")
+        row["train_epoch_s"] = epoch_seconds(hist)
+        row["seed"] = int(seed[1:])
+        st = run_settings(p)
+        refs = reference_rows(st["val_dir"])
+        row["gain"] = attainable_gain(row["minFDE6"], refs["constant_velocity"]["minFDE6"], refs["oracle"]["minFDE6"])
+        table.setdefault((model, loss), []).append(row)
+        settings[(model, loss)] = st
+    cols = ["minADE6", "minFDE6", "MR", "brier_minFDE6", "gain", "eff_hyp", "covered",
+            "MR_branch0", "MR_branch1", "MR_branch2", "MR_branch3"]
+    main_keys = sorted(k for k in table if not is_grid(k[1]) and not k[0].endswith("_nms"))
+    lines = _table(table, cols, main_keys, {k: settings[k]["epochs"] for k in main_keys})
+    val_dirs = sorted({settings[k]["val_dir"] for k in main_keys})
+    for val_dir in val_dirs:
+        lines += _reference_lines(reference_rows(val_dir), cols)
+    main_refs = reference_rows(val_dirs[0]) if val_dirs else None
+    if len(val_dirs) > 1:
+        lines.append(f"(runs on {len(val_dirs)} validation splits; reference rows of each: {', '.join(val_dirs)})")
+    n_branch = {b: table[main_keys[0]][0][f"n_branch{b}"] for b in range(4)} if main_keys else {}
+    lines += ["", "Validation samples per branch (0 straight … 3 U-turn): " +
+              ", ".join(f"{b}: {int(n)}" for b, n in n_branch.items())]
+    if main_keys:
+        cv = evals[next(k for k in evals if k[:2] == main_keys[0])]["cv_fde"]
+        lines.append(f"Constant-velocity reference (one hypothesis, Kalman filter on the history): FDE {cv.mean():.2f} m, "
+                     f"MR@2m {(cv > 2.0).mean():.3f}.")
+    lines += ["", "gain: the fraction of the attainable gain, (CV - minFDE6) / (CV - oracle), with the reference "
+              "rows of the run's validation split (`studies/references.py`)."]
+    ratios = ratio_table(table, main_keys)
+    lines += ["", "aWTA against WTA, paired by seed (< 1: aWTA better):", "", ratios]
+    text = "\n".join(lines)
+    (out / "table.md").write_text(text + "\n")
+    (out / "table.json").write_text(json.dumps(
+        {f"{m}/{lo}": {"settings": settings[(m, lo)], "runs": rows} for (m, lo), rows in table.items()}, indent=2))
+    print(text)
+
+    sens = _sensitivity(plt, table, settings, evals, out, main_refs)
+    few = _fewer_hypotheses(table, settings, out, main_refs)
+    _learning_curves(plt, evals, main_keys, out)
+    for model in sorted({m for m, _ in main_keys}):
+        pair = [(lo, evals.get((model, lo, "s0"))) for lo in ("wta", "awta")]
+        if any(ev is None for _, ev in pair):
+            continue
+        _scene_grid(plt, pair, model, out / f"wta_vs_awta_{model}.png")
+    print(sens + "\n\n" + few)
+    if args.benchmarks:
+        fill_blocks(Path(args.benchmarks), {"table": text, "sensitivity": sens, "fewer_hypotheses": few,
+                                            "ratios": ratios})
+    grid_figures = "sensitivity.png, awta_phase.png, " if (out / "awta_phase.png").is_file() else ""
+    print(f"wrote {out}/table.md, table.json, sensitivity.md, {grid_figures}"
+          "fewer_hypotheses.md, learning_curves.png, wta_vs_awta_*.png")
+    return 0
+
+
+def fill_blocks(path: Path, blocks: dict[str, str]) -> None:
+    """Replace the text between `<!-- study:NAME -->` and `<!-- /study:NAME -->` in `path` (BENCHMARKS.md),
+    so the tables there are the ones the report just computed. Missing markers are left alone."""
+    if not path.is_file():
+        return
+    doc = path.read_text()
+    for name, body in blocks.items():
+        start, end = f"<!-- study:{name} -->", f"<!-- /study:{name} -->"
+        i, j = doc.find(start), doc.find(end)
+        if i >= 0 and j > i:
+            doc = doc[:i + len(start)] + "\n" + body.strip() + "\n" + doc[j:]
+    tmp = path.with_suffix(path.suffix + ".tmp")
+    tmp.write_text(doc)
+    tmp.replace(path)
+
+
+def _sensitivity(plt, table, settings, evals, out: Path, refs: dict | None = None) -> str:
+    """aWTA over T0 x rho (exp) and the linear schedule, Gaussian-NLL regression, per model: a table,
+    a heatmap of minFDE6, and the phase-transition plot (val minFDE6 against the temperature)."""
+    keys = sorted((k for k, st in settings.items()
+                   if st["method"] == "awta" and st["regression"] == "nll" and not st["measured"]),
+                  key=lambda k: (k[0], settings[k]["schedule"], settings[k]["T0"], settings[k]["rho"]))
+    lines = ["| model | run | schedule | T0 (m of ADE) | rho | epochs | T at the last epoch (m) | seeds | minFDE6 | MR | "
+             "eff_hyp |", "|---|---|---|---|---|---|---|---|---|---|---|"]
+    for k in keys:
+        st, rows = settings[k], table[k]
+        e = st["epochs"] - 1
+        T_end = st["T0"] * st["rho"] ** e if st["schedule"] == "exp" else max(st["T0"] * (1 - e / st["epochs"]), 0.0)
+        lines.append(f"| {k[0]} | {k[1]} | {st['schedule']} | {st['T0']:g} | {st['rho'] if st['schedule'] == 'exp' else '-'} | "
+                     f"{st['epochs']} | {T_end:.3g} | {len(rows)} | {_fmt([r['minFDE6'] for r in rows])} | "
+                     f"{_fmt([r['MR'] for r in rows], 3)} | {_fmt([r['eff_hyp'] for r in rows])} |")
+    for model in sorted({m for m, _ in keys}):
+        if (model, "wta") in table:
+            lines.append(f"| {model} | wta | WTA (reference) | - | - | {settings[(model, 'wta')]['epochs']} | 0 | "
+                         f"{len(table[(model, 'wta')])} | "
+                         f"{_fmt([r['minFDE6'] for r in table[(model, 'wta')]])} | "
+                         f"{_fmt([r['MR'] for r in table[(model, 'wta')]], 3)} | "
+                         f"{_fmt([r['eff_hyp'] for r in table[(model, 'wta')]])} |")
+    lines += _reference_lines(refs, ["minFDE6", "MR", "eff_hyp"], lead=8)
+    text = "\n".join(lines)
+    (out / "sensitivity.md").write_text(text + "\n")
+
+    budget = max(set(st["epochs"] for st in settings.values()), key=[st["epochs"] for st in settings.values()].count)
+    exp_keys = [k for k in keys if settings[k]["schedule"] == "exp" and settings[k]["epochs"] == budget]
+    # a grid needs a few schedules per model; a model with only the table's one aWTA run is left out
+    models = sorted(m for m in {m for m, _ in exp_keys} if sum(k[0] == m for k in exp_keys) >= 3)
+    if models:
+        fig, axes = plt.subplots(1, len(models), figsize=(5.5 * len(models), 4.2), squeeze=False)
+        for ax, model in zip(axes[0], models):
+            mk = [k for k in exp_keys if k[0] == model]
+            T0s = sorted({settings[k]["T0"] for k in mk})
+            rhos = sorted({settings[k]["rho"] for k in mk})
+            grid = np.full((len(T0s), len(rhos)), np.nan)
+            for k in mk:
+                grid[T0s.index(settings[k]["T0"]), rhos.index(settings[k]["rho"])] = \
+                    np.mean([r["minFDE6"] for r in table[k]])
+            im = ax.imshow(grid, cmap="viridis_r", aspect="auto")
+            for i in range(len(T0s)):
+                for j in range(len(rhos)):
+                    if np.isfinite(grid[i, j]):
+                        ax.text(j, i, f"{grid[i, j]:.1f}", ha="center", va="center", color="w", fontsize=10)
+            ax.set_xticks(range(len(rhos)), [f"{r:g}" for r in rhos])
+            ax.set_yticks(range(len(T0s)), [f"{t:g}" for t in T0s])
+            ax.set_xlabel("rho (per epoch)")
+            ax.set_ylabel("T0 (metres of ADE)")
+            ref = table.get((model, "wta"))
+            ax.set_title(f"{model}: aWTA val minFDE6 (m)" +
+                         (f"; WTA {np.mean([r['minFDE6'] for r in ref]):.1f}" if ref else ""), fontsize=10)
+            fig.colorbar(im, ax=ax)
+        fig.tight_layout()
+        fig.savefig(out / "sensitivity.png", dpi=110)
+        plt.close(fig)
+
+        # phase transitions: if the hypotheses split at a critical temperature, every schedule's curve
+        # drops at the same T, whatever T0 and rho
+        fig, axes = plt.subplots(1, len(models), figsize=(6.5 * len(models), 4.2), squeeze=False)
+        for ax, model in zip(axes[0], models):
+            mk = [k for k in keys if k[0] == model]
+            colours = plt.get_cmap("tab20")(np.linspace(0, 1, max(len(mk), 1)))
+            for colour, k in zip(colours, mk):
+                for hist in _histories(evals, *k)[:1]:
+                    T = [h.get("temperature", math.nan) for h in hist]
+                    st = settings[k]
+                    label = f"T0={st['T0']:g} " + (f"rho={st['rho']:g}" if st["schedule"] == "exp" else "linear")
+                    label += f" ({st['epochs']} ep)" if st["epochs"] != budget else ""
+                    ax.semilogx(T, [h["minFDE6"] for h in hist], marker=".", label=label, color=colour,
+                                linestyle="--" if st["schedule"] == "linear" else "-")
+            ax.invert_xaxis()
+            ax.set_xlabel("temperature T of the epoch (m of ADE, falling to the right)")
+            ax.set_ylabel("val minFDE6 after the epoch (m)")
+            ax.set_title(f"{model}: aWTA, seed 0")
+            ax.legend(fontsize=7, ncol=2)
+        fig.tight_layout()
+        fig.savefig(out / "awta_phase.png", dpi=110)
+        plt.close(fig)
+    else:  # no grid among the finished runs: a figure left from an earlier report would not match the table
+        for name in ("sensitivity.png", "awta_phase.png"):
+            (out / name).unlink(missing_ok=True)
+        print("no T0 x rho grid among the finished runs (`python -m studies.wta grid`): "
+              "sensitivity.png and awta_phase.png not written")
+    return text
+
+
+def _fewer_hypotheses(table, settings, out: Path, refs: dict | None = None) -> str:
+    """MTR with 6 queries + aWTA against 64 queries + WTA + NMS (paper Table IV analogue)."""
+    keys = [k for k in sorted(table) if k[0].startswith("mtr") and
+            (settings[k]["method"] == "awta" and not is_grid(k[1]) and settings[k]["regression"] == "nll"
+             or k[0].endswith("_nms"))]
+    lines = ["| model | loss | queries | seeds | minADE6 | minFDE6 | MR | brier_minFDE6 | train s / epoch |",
+             "|---|---|---|---|---|---|---|---|---|"]
+    for k in keys:
+        rows, st = table[k], settings[k]
+        lines.append(f"| {k[0]} | {k[1]} | {st['queries']} | {len(rows)} | " +
+                     " | ".join(_fmt([r[c] for r in rows], 3 if c == "MR" else 2)
+                                for c in ("minADE6", "minFDE6", "MR", "brier_minFDE6", "train_epoch_s")) + " |")
+    lines += _reference_lines(refs, ["minADE6", "minFDE6", "MR", "brier_minFDE6", "train_epoch_s"])
+    text = "\n".join(lines)
+    (out / "fewer_hypotheses.md").write_text(text + "\n")
+    return text
+
+
+def _learning_curves(plt, evals, main_keys, out: Path) -> None:
+    """Mean val minFDE6 over seeds per epoch, aWTA's temperature on a second axis."""
+    models = sorted({m for m, _ in main_keys})
+    fig, axes = plt.subplots(1, len(models), figsize=(6.5 * len(models), 4.2), squeeze=False)
+    for ax, model in zip(axes[0], models):
+        for loss in sorted(lo for m, lo in main_keys if m == model):
+            hists = _histories(evals, model, loss)
+            n = min(len(h) for h in hists)
+            if n == 0:
+                continue
+            ep = [hists[0][i]["epoch"] for i in range(n)]
+            ax.plot(ep, [np.mean([h[i]["minFDE6"] for h in hists]) for i in range(n)], label=loss, marker=".")
+            if loss == "awta":
+                tax = ax.twinx()
+                tax.semilogy(ep, [hists[0][i].get("temperature", math.nan) for i in range(n)], "k:", label="T")
+                tax.set_ylabel("aWTA temperature T (m, dotted)")
+        ax.set_title(model)
+        ax.set_xlabel("epoch")
+        ax.set_ylabel("val minFDE6 (m)")
+        ax.legend(loc="upper center", ncol=3, fontsize=8)
+    fig.tight_layout()
+    fig.savefig(out / "learning_curves.png", dpi=110)
+    plt.close(fig)
+
+
+def _scene_grid(plt, pair, model: str, path: Path, n: int = 4) -> None:
+    """Rows: WTA, aWTA; columns: the same validation samples, one per branch (rarest first)."""
+    from unitraj_awta.data.dataset import collate_samples
+    from unitraj_awta.module import datamodule_for, load_module
+
+    dm = datamodule_for(load_module(run_dir(model, "wta", 0) / "checkpoints" / "last.ckpt"), {"synthetic": None})
+    dm.setup("validate")
+    ds = dm.datasets["val"]
+    ev0 = pair[0][1]
+    # one sample of each branch, the rarest first (U-turn, left, right, straight)
+    order = [int(np.flatnonzero(ev0["label"] == b)[0]) for b in (3, 2, 1, 0) if (ev0["label"] == b).any()][:n]
+    fig, axes = plt.subplots(2, n, figsize=(4 * n, 8), squeeze=False)
+    for row, (loss, ev) in enumerate(pair):
+        for col, k in enumerate(order):
+            ax = axes[row, col]
+            i = int(ev["index"][k])
+            b = collate_samples([ds[i]])
+            mp, mm = b.map_feats[0].numpy(), b.map_mask[0].numpy()
+            for poly, m in zip(mp, mm):
+                ax.plot(poly[m, 0], poly[m, 1], color="0.8", lw=0.6)
+            hist = b.agent_feats[0, 0].numpy()[b.agent_mask[0, 0].numpy()]
+            ax.plot(hist[:, 0], hist[:, 1], "k-", lw=2)
+            gt = b.target[0].numpy()[b.target_mask[0].numpy()]
+            ax.plot(gt[:, 0], gt[:, 1], "g--", lw=2, label="ground truth")
+            for t, p in zip(ev["trajs"][k], ev["probs"][k]):
+                ax.plot(t[:, 0], t[:, 1], color="tab:red", alpha=0.25 + 0.75 * float(p), lw=1.5)
+                ax.plot(t[-1, 0], t[-1, 1], "o", color="tab:red", alpha=0.25 + 0.75 * float(p), ms=3)
+            ax.set_aspect("equal")
+            ax.set_xlim(-30, 90)
+            ax.set_ylim(-60, 60)
+            ax.set_title(f"{loss}: sample {i}, branch {int(ev['label'][k])}", fontsize=9)
+    fig.suptitle(f"{model}: the same validation scenes under WTA (top) and aWTA (bottom); "
+                 "6 hypotheses, opacity = score")
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = ap.add_subparsers(dest="cmd", required=True)
+    r = sub.add_parser("run", help="the table: models x losses x seeds")
+    g = sub.add_parser("grid", help="aWTA sensitivity: T0 x rho (+ linear schedule)")
+    for p in (r, g):
+        p.add_argument("--models", nargs="+", default=["wayformer_tiny", "mtr_tiny", "mlp_reference"])
+        p.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2])
+        p.add_argument("--epochs", type=int, default=30)
+        # >= 4,000 scenes: >= 400 optimizer steps of 32 per epoch, the schedule's unit
+        p.add_argument("--train-scenes", type=int, default=4000)
+        p.add_argument("--val-scenes", type=int, default=600)
+        # T0 in metres of ADE; the official schedule: T0 10, rho 0.834 per epoch (T = 0.05 m at epoch 30)
+        p.add_argument("--T0", type=float, default=10.0, help="aWTA T0 (metres of ADE)")
+        p.add_argument("--rho", type=float, default=0.834)
+        p.add_argument("--schedule", choices=["exp", "linear"], default="exp", help="aWTA temperature schedule")
+        p.add_argument("--set", nargs="*", default=[], help="extra Hydra overrides for every run (with --tag)")
+        p.add_argument("--tag", default="", help="suffix of the loss name in the run folders")
+        p.add_argument("--parallel", type=int, default=2, help="runs at once (one thread each)")
+    r.add_argument("--losses", nargs="+", default=["wta", "rwta", "ewta", "dac", "awta", *LOSS_VARIANTS])
+    g.add_argument("--T0s", nargs="+", type=float, default=[2.0, 10.0, 30.0])
+    g.add_argument("--rhos", nargs="+", type=float, default=[0.7, 0.834, 0.9])
+    g.add_argument("--linear", action="store_true", help="also the linear schedule from each T0")
+    rep = sub.add_parser("report")
+    rep.add_argument("--out", default=str(ROOT / "docs" / "study"))
+    rep.add_argument("--benchmarks", default=str(ROOT / "BENCHMARKS.md"),
+                     help="fill its <!-- study:NAME --> blocks with the tables ('' = leave it alone)")
+    args = ap.parse_args(argv)
+    return {"run": cmd_run, "grid": cmd_grid, "report": cmd_report}[args.cmd](args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,130 @@
+"""The WTA study harness (studies/): run bookkeeping, the report's tables, the run list."""
+
+import json
+import math
+from types import SimpleNamespace
+
+import pytest
+
+from studies import plan
+from studies import wta as study_wta
+
+
+def _args(**kw):
+    base = dict(seeds=[0], models=["wayformer_tiny"], T0s=[2.0, 10.0], rhos=[0.5, 0.65], linear=True,
+                epochs=10, T0=10.0, rho=0.65)
+    return SimpleNamespace(**{**base, **kw})
+
+
+def test_grid_runs_every_schedule_once(monkeypatch):
+    seen = []
+    monkeypatch.setattr(study_wta, "_pool", lambda jobs, args: seen.extend(jobs) or 0)
+    assert study_wta.cmd_grid(_args()) == 0
+    tags = [j[4] for j in seen]
+    # 2 x 2 exponential schedules + one linear per T0; (10, 0.65) is the main table's aWTA run (no tag)
+    assert tags == ["_T2_rho0.5", "_T2_rho0.65", "_T2_linear", "_T10_rho0.5", "", "_T10_linear"]
+    assert all(j[1] == "awta" for j in seen)
+    assert seen[2][3] == ("loss.T0=2.0", "loss.schedule=linear", "loss.linear_end=10")
+    assert seen[0][3] == ("loss.T0=2.0", "loss.rho=0.5", "loss.schedule=exp")
+    assert [study_wta.is_grid(f"awta{t}") for t in tags] == [True, True, True, True, False, True]
+
+
+def test_summary_counts_hypotheses_and_branches():
+    import numpy as np
+
+    ev = {"winner": np.array([0, 0, 1, 2]), "minFDE": np.array([1.0, 2.0, 3.0, 4.0]),
+          "minADE": np.ones(4), "miss": np.array([0.0, 1.0, 1.0, 0.0]), "brier": np.ones(4),
+          "cover": np.array([1.0, 0.0, 1.0, 1.0]), "label": np.array([0, 0, 1, 3])}
+    row = study_wta.summarise(ev)
+    # winners 0, 0, 1, 2: shares 1/2, 1/4, 1/4 -> exp(entropy) = 2^1.5
+    assert row["eff_hyp"] == pytest.approx(2 ** 1.5)
+    assert row["minFDE6"] == 2.5 and row["covered"] == 0.75
+    assert row["MR_branch0"] == 0.5 and row["MR_branch1"] == 1.0 and math.isnan(row["MR_branch2"])
+    assert row["n_branch3"] == 1
+
+
+def test_report_fills_only_its_marked_blocks(tmp_path):
+    doc = tmp_path / "B.md"
+    doc.write_text("intro\n<!-- study:table -->\nold\n<!-- /study:table -->\nmiddle\n"
+                   "<!-- study:other -->\nkeep\n<!-- /study:other -->\n")
+    study_wta.fill_blocks(doc, {"table": "| new |", "sensitivity": "unused"})
+    assert doc.read_text() == ("intro\n<!-- study:table -->\n| new |\n<!-- /study:table -->\nmiddle\n"
+                               "<!-- study:other -->\nkeep\n<!-- /study:other -->\n")
+
+
+def test_pool_makes_model_overrides_once_per_model_and_hands_them_to_every_run(monkeypatch, tmp_path):
+    calls, cmds = [], []
+    monkeypatch.setattr(study_wta, "model_overrides", lambda m, args: calls.append(m) or [f"model.x={m}"])
+    monkeypatch.setattr(study_wta, "RESULTS", tmp_path)
+    monkeypatch.setattr(study_wta.subprocess, "call", lambda cmd, **kw: cmds.append(cmd) or 0)
+    args = SimpleNamespace(**_args().__dict__, parallel=2, tag="", set=["trainer.x=1"], schedule="exp",
+                           train_scenes=5, val_scenes=2)
+    jobs = [("mtr_tiny", "wta", 0), ("mtr_tiny", "awta", 0), ("wayformer_tiny", "wta", 1)]
+    assert study_wta._pool(jobs, args) == 0
+    assert sorted(calls) == ["mtr_tiny", "wayformer_tiny"]  # not once per run
+    by_dir = {next(a for a in c if a.startswith("hydra.sweep.subdir=")).split("=")[1]: c for c in cmds}
+    assert set(by_dir) == {"mtr_tiny__wta__s0", "mtr_tiny__awta__s0", "wayformer_tiny__wta__s1"}
+    assert "model.x=mtr_tiny" in by_dir["mtr_tiny__awta__s0"] and "trainer.x=1" in by_dir["mtr_tiny__awta__s0"]
+    assert "model.x=wayformer_tiny" in by_dir["wayformer_tiny__wta__s1"]
+    # only aWTA gets the temperature schedule
+    assert "loss.T0=10.0" in by_dir["mtr_tiny__awta__s0"]
+    assert not any(a.startswith("loss.T0") for a in by_dir["mtr_tiny__wta__s0"])
+
+
+def test_epoch_seconds_is_the_median_of_the_logged_epochs():
+    nan = float("nan")
+    hist = [{"train_epoch_s": 30.0}, {"train_epoch_s": 31.0}, {"train_epoch_s": 120.0}, {"train_epoch_s": nan},
+            {"epoch": 4.0}]
+    assert study_wta.epoch_seconds(hist) == 31.0  # one epoch slowed by another job does not move it
+    assert math.isnan(study_wta.epoch_seconds([{"epoch": 0.0}]))
+
+
+def test_awta_auto_runs_awta_with_the_papers_rule(monkeypatch, tmp_path):
+    cmds = []
+    monkeypatch.setattr(study_wta, "RESULTS", tmp_path)
+    monkeypatch.setattr(study_wta.subprocess, "call", lambda cmd, **kw: cmds.append(cmd) or 0)
+    args = SimpleNamespace(**_args().__dict__, parallel=1, tag="", set=[], schedule="exp",
+                           train_scenes=5, val_scenes=2)
+    study_wta.launch("wayformer_tiny", "awta_auto", 0, args)
+    study_wta.launch("mlp_reference", "wta", 0, args, model_args=study_wta.model_overrides("mlp_reference", args))
+    auto, mlp = cmds
+    assert "loss=awta" in auto and "loss.T0=auto" in auto and "loss.cool_by=0.66" in auto
+    assert "loss.T0=10.0" not in auto  # the fixed schedule is not added on top
+    assert "hydra.sweep.subdir=wayformer_tiny__awta_auto__s0" in auto
+    assert "loss.regression=l2" in mlp and "model=mlp_reference" in mlp
+
+
+def test_ratio_table_pairs_seeds_and_reference_rows_have_the_gain():
+    table = {("m", "wta"): [{"seed": 0, "minFDE6": 10.0, "MR": 0.5}, {"seed": 1, "minFDE6": 8.0, "MR": 0.4}],
+             ("m", "awta"): [{"seed": 1, "minFDE6": 4.0, "MR": 0.2}, {"seed": 0, "minFDE6": 12.0, "MR": 0.5},
+                             {"seed": 2, "minFDE6": 1.0, "MR": 0.0}]}
+    text = study_wta.ratio_table(table, [("m", "awta"), ("m", "wta")])
+    row = text.splitlines()[-1]
+    # seed 0: 12 / 10, seed 1: 4 / 8 (seed 2 has no WTA run): mean 0.85, std 0.495
+    assert "| m | awta | 2 | 0.850 ± 0.495 |" in row and "1 of 2 seeds" in row
+    refs = {"oracle": {"minFDE6": 1.0, "MR": 0.03}, "best_single": {"minFDE6": 13.0, "MR": 0.5},
+            "constant_velocity": {"minFDE6": 25.0, "MR": 0.9}}
+    lines = study_wta._reference_lines(refs, ["minFDE6", "MR", "gain", "eff_hyp"])
+    assert lines[1] == "| reference | best_single | - | - | 13.00 | 0.500 | 0.50 | - |"
+    assert lines[0].endswith("| 1.00 | 0.030 | 1.00 | - |") and lines[2].endswith("| 0.00 | - |")
+
+
+def test_plan_steps_parse_and_end_with_the_report(capsys):
+    """The run list prints each step as its command line and ends with the report."""
+    assert plan.main(["--dry-run"]) == 0
+    assert plan.PLAN[-1] == ("wta", ["report"])
+    printed = capsys.readouterr().out.splitlines()
+    assert printed[0] == "python -m studies.wta run" and len(printed) == len(plan.PLAN)
+
+
+def test_report_from_committed_files_only_names_what_is_missing(monkeypatch, tmp_path, capsys):
+    """What git keeps of a run (metrics, history, resolved config) is not enough to evaluate it: the report
+    says so instead of failing on a missing checkpoint."""
+    run = tmp_path / "wayformer_tiny__wta__s0"
+    run.mkdir()
+    (run / "metrics.json").write_text(json.dumps({"epoch": 2, "minFDE6": 1.0}))
+    (run / "resolved_config.yaml").write_text("trainer:\n  max_epochs: 3\n")
+    (run / "history.csv").write_text("epoch,val/minFDE6\n0,1.0\n")
+    monkeypatch.setattr(study_wta, "RESULTS", tmp_path)
+    assert study_wta.main(["report", "--out", str(tmp_path / "out"), "--benchmarks", ""]) == 1
+    assert "none with a local checkpoint" in capsys.readouterr().out
