@@ -84,9 +84,11 @@ def intention_points(args: argparse.Namespace) -> Path:
     train_dir = Path(data_cfg.train_dir)
     out = DATA / f"intention_points_64_{train_dir.parent.name}.npz"
     if not out.is_file():
-        from hydra.utils import instantiate
+        from omegaconf import OmegaConf
 
-        instantiate(data_cfg).prepare_data()  # generates the split if missing
+        from data_prep.splits import ensure_synthetic_splits
+
+        ensure_synthetic_splits(OmegaConf.to_container(data_cfg, resolve=True))  # the split, if missing
         subprocess.check_call([sys.executable, "-m", "data_prep", "intention-points", "--cache",
                                str(train_dir), "--k", "64", "--output", str(out), "--seed", "0"], cwd=ROOT)
     return out
