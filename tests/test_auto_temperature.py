@@ -7,7 +7,7 @@ from pathlib import Path
 import pytest
 import torch
 
-from tests.test_train_resume import fit
+from tests.helpers.train_runs import fit
 from unitraj_awta.auto_temperature import AutoTemperature
 from unitraj_awta.data.batch import random_batch
 from unitraj_awta.losses import schedules

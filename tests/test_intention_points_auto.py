@@ -13,8 +13,8 @@ from omegaconf import OmegaConf
 
 import unitraj_awta.models.intention_points as ip
 from data_prep.intention_points import endpoints_from_cache, ensure_intention_points, stored_path
-from tests.test_models_support import intention_file
-from tests.test_train import REPO, TINY, run_script
+from tests.helpers.model_builders import intention_file
+from tests.helpers.train_runs import REPO, TINY, run_script
 
 
 def synthetic_cache(path: Path, scenes: int) -> Path:

@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 import torch
 
-from tests.test_models_support import DATA, TINY, build, intention_file, replace
+from tests.helpers.model_builders import DATA, TINY, build, intention_file, replace
 from unitraj_awta.data.batch import random_batch
 from unitraj_awta.models import MTR, Prediction, Wayformer, WayformerPolyline
 from unitraj_awta.models.intention_points import FROZEN_SIX_VEHICLE

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import torch
 
-from tests.test_models_support import build, intention_file, replace
+from tests.helpers.model_builders import build, intention_file, replace
 from unitraj_awta.data.batch import random_batch
 from unitraj_awta.models import MTR
 from unitraj_awta.models.intention_points import (

@@ -16,7 +16,7 @@ import torch
 from hydra import compose, initialize_config_dir
 from hydra.utils import instantiate
 
-from tests.test_models_support import build, replace
+from tests.helpers.model_builders import build, replace
 from unitraj_awta.data.batch import random_batch
 from unitraj_awta.models.layers import sine_embedding
 

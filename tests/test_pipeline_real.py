@@ -25,7 +25,7 @@ from data_prep.pipeline import run_pipeline
 from data_prep.tfrecord import read_record_at, write_records
 from data_prep.womd import WomdSource
 from data_prep.writers import write_womd_tfrecord
-from tests.test_readers_roundtrip import hand_made_scene
+from tests.helpers.known_scenes import hand_made_scene
 from unitraj_awta.data.cache import CacheReader
 from unitraj_awta.data.samples import SampleConfig
 

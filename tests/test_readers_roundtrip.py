@@ -1,93 +1,19 @@
 """Writers round trip: Scene -> AV2 parquet + map JSON / WOMD TFRecord -> reader -> Scene.
 
-`hand_made_scene` is also used by the other reader tests. When `data_prep.synthetic` exists, the same
-checks run on its scenes too.
+`hand_made_scene` (tests/helpers/known_scenes.py) is also used by the other reader tests. The same checks run on
+`data_prep.synthetic`'s scenes too.
 """
 
 from __future__ import annotations
 
 import numpy as np
-import pytest
 
-from unitraj_awta.scene import LANE_TYPES, ObjectType, PolylineType, Scene, SignalState, TrackRole
+from data_prep.synthetic import generate_scene
+from tests.helpers.known_scenes import hand_made_scene
+from unitraj_awta.scene import LANE_TYPES, ObjectType, PolylineType, Scene, TrackRole
 
 P = PolylineType
 
-
-def _arc(center, radius, a0, a1, n, z=0.0):
-    a = np.linspace(a0, a1, n)
-    return np.stack([center[0] + radius * np.cos(a), center[1] + radius * np.sin(a), np.full(n, z)], 1)
-
-
-def hand_made_scene(scenario_id: str = "hand-made-0", nan_track: int | None = None) -> Scene:
-    """5 tracks x 110 frames (current 49) and one map polyline of most kinds.
-
-    Track "100" is the SDC; roles focal / scored / unscored / fragment / unscored; partial validity.
-    `nan_track`: put a NaN x position in a valid frame (30) of that track.
-    """
-    T, A = 110, 5
-    t = np.arange(T) * 0.1
-    pos = np.zeros((A, T, 3), np.float32)
-    vel = np.zeros((A, T, 2), np.float32)
-    head = np.zeros((A, T), np.float32)
-    size = np.zeros((A, T, 3), np.float32)
-    valid = np.ones((A, T), bool)
-    valid[2, :20] = False        # appears late
-    valid[3, 60:] = False        # a fragment that disappears
-    valid[4, 40:45] = False      # a gap
-    speeds = np.array([10.0, 6.0, 1.4, 4.0, 8.0])
-    yaws = np.array([0.3, -1.2, 2.0, 0.0, np.pi / 2])
-    dims = np.array([[4.6, 1.9, 1.6], [4.2, 1.8, 1.5], [0.6, 0.6, 1.8], [1.9, 0.7, 1.7], [5.0, 2.1, 2.0]])
-    for i in range(A):
-        d = np.array([np.cos(yaws[i]), np.sin(yaws[i])])
-        pos[i, :, :2] = np.array([10.0 * i - 20.0, 3.0 * i + 5.0]) + speeds[i] * t[:, None] * d
-        pos[i, :, 2] = 1.5 + 0.01 * i
-        vel[i] = speeds[i] * d
-        head[i] = yaws[i]
-        size[i] = dims[i]
-    for arr in (pos, vel, head, size):
-        arr[~valid] = 0
-    if nan_track is not None:
-        pos[nan_track, 30, 0] = np.nan
-
-    lane_straight = np.stack([np.linspace(0, 40, 9), np.full(9, 2.0), np.linspace(1.0, 1.4, 9)], 1)
-    lane_curve = _arc((0.0, 30.0), 25.0, -np.pi / 2, 0.0, 16, z=1.2)
-    bike = np.stack([np.linspace(0, 30, 4), np.full(4, -3.0), np.full(4, 1.1)], 1)
-    line = np.stack([np.linspace(0, 40, 5), np.full(5, 3.75), np.full(5, 1.0)], 1)
-    edge = np.stack([np.linspace(0, 40, 3), np.full(3, -6.0), np.full(3, 1.0)], 1)
-    stop = np.array([[40.0, 0.0, 1.0]])
-    crosswalk = np.array([[42, -4, 1], [46, -4, 1], [46, 8, 1.1], [42, 8, 1.1], [42, -4, 1]], float)
-    bump = np.array([[20, -2, 1], [21, -2, 1], [21, 6, 1], [20, 6, 1], [20, -2, 1]], float)
-    driveway = np.array([[10, 8, 1], [14, 8, 1], [13, 14, 1], [10, 8, 1]], float)
-    area = np.array([[-5, -8, 1], [50, -8, 1], [50, 12, 1], [25, 20, 1], [-5, 12, 1], [-5, -8, 1]], float)
-    polylines = [lane_straight, lane_curve, bike, line, edge, stop, crosswalk, bump, driveway, area]
-    types = [P.LANE_SURFACE_STREET, P.LANE_FREEWAY, P.LANE_BIKE, P.ROAD_LINE_BROKEN_SINGLE_WHITE,
-             P.ROAD_EDGE_MEDIAN, P.STOP_SIGN, P.CROSSWALK, P.SPEED_BUMP, P.DRIVEWAY, P.DRIVABLE_AREA]
-    offsets = np.concatenate([[0], np.cumsum([len(p) for p in polylines])]).astype(np.int64)
-    signal_states = np.zeros((T, 2), np.int8)
-    signal_states[:50, 0] = SignalState.GO
-    signal_states[50:, 0] = SignalState.STOP
-    signal_states[:, 1] = SignalState.ARROW_CAUTION
-    return Scene(
-        scenario_id=scenario_id, source="synthetic", timestamps=t, current_index=49,
-        track_ids=np.array(["100", "101", "102", "103", "104"]),
-        object_type=np.array([ObjectType.VEHICLE, ObjectType.VEHICLE, ObjectType.PEDESTRIAN,
-                              ObjectType.CYCLIST, ObjectType.OTHER], np.int8),
-        role=np.array([TrackRole.UNSCORED, TrackRole.FOCAL, TrackRole.SCORED, TrackRole.FRAGMENT,
-                       TrackRole.UNSCORED], np.int8),
-        is_sdc=np.array([True, False, False, False, False]),
-        to_predict=np.array([False, True, True, False, False]),
-        positions=pos, headings=head, velocities=vel, sizes=size, valid=valid,
-        map_points=np.concatenate(polylines).astype(np.float32), map_offsets=offsets,
-        map_types=np.array(types, np.int8), map_ids=np.arange(500, 500 + len(types), dtype=np.int64),
-        signal_lane_ids=np.array([500, 501], np.int64), signal_states=signal_states,
-        signal_points=np.array([[40, 2, 1.4], [25, 30, 1.2]], np.float32),
-        objects_of_interest=np.array([False, True, False, False, True]),
-        meta={"city": "nowhere"},
-    )
-
-
-# ----------------------------------------------------------------------------------------- WOMD
 
 def check_womd_round_trip(scene: Scene, back: Scene) -> None:
     """Everything but drivable areas survives WOMD exactly; roles become SCORED (to predict) / UNSCORED."""
@@ -287,10 +213,9 @@ def test_quadrilateral_of_a_general_polygon_is_its_oriented_box():
 # -------------------------------------------------------------------------------- synthetic scenes
 
 def test_round_trip_synthetic_scenes(tmp_path):
-    synthetic = pytest.importorskip("data_prep.synthetic")
     rng = np.random.default_rng(0)
     for index in range(3):
-        scene = synthetic.generate_scene(rng, index)
+        scene = generate_scene(rng, index)
         _womd_round_trip([scene], tmp_path / f"w{index}")
         if scene.valid.any():
             _av2_round_trip(scene, tmp_path / f"a{index}")

@@ -14,7 +14,7 @@ from data_prep.source import Failure
 from data_prep.tfrecord import index_records, read_record_at, write_records
 from data_prep.womd import WomdSource, scene_from_womd_proto
 from data_prep.writers import scene_to_womd_proto
-from tests.test_readers_roundtrip import hand_made_scene
+from tests.helpers.known_scenes import hand_made_scene
 from unitraj_awta.scene import ObjectType, PolylineType, Scene, SignalState, TrackRole
 
 SAMPLE = "/work/shared/data/womd/motion_data_one_scenario.tfrecord"

@@ -9,7 +9,7 @@ from types import SimpleNamespace
 import pytest
 import torch
 
-from tests.reliability_helpers import train_tiny
+from tests.helpers.train_runs import train_tiny
 from unitraj_awta.checkpoints import CheckedCheckpoint, CheckpointError, sha256_of, verify_checkpoint
 from unitraj_awta.module import load_module
 

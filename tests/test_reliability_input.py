@@ -15,7 +15,7 @@ import pytest
 from data_prep.pipeline import run_pipeline
 from data_prep.tfrecord import write_records
 from data_prep.womd import WomdSource
-from tests.reliability_helpers import (
+from tests.helpers.real_data_copies import (
     AV2_ID,
     SN_MINI,
     WOMD,

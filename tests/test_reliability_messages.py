@@ -9,7 +9,7 @@ import numpy as np
 
 from data_prep.av2 import Av2Source
 from data_prep.scenarionet import ScenarioNetSource
-from tests.reliability_helpers import AV2_ID, SN_MINI, av2_copy, cli, copy_tree, edit_av2_table
+from tests.helpers.real_data_copies import AV2_ID, SN_MINI, av2_copy, cli, copy_tree, edit_av2_table
 
 
 def _read_one(source, item):
@@ -64,7 +64,7 @@ def test_d23_track_ids_print_as_plain_strings(tmp_path):
 
 
 def test_d23_scene_validation_prints_plain_ids():
-    from tests.scenes import straight_scene
+    from tests.helpers.known_scenes import straight_scene
     from unitraj_awta.scene import SceneError
 
     scene = straight_scene()

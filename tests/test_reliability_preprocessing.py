@@ -21,7 +21,7 @@ import pytest
 from data_prep.pipeline import JOB, run_pipeline
 from data_prep.source import Failure, SceneSource
 from data_prep.synthetic import SyntheticSource
-from tests.reliability_helpers import REPO, WOMD, cli, digest, manifest, np_save_failing_after
+from tests.helpers.real_data_copies import REPO, WOMD, cli, digest, manifest, np_save_failing_after
 from unitraj_awta.data.cache import CacheError, CacheReader
 from unitraj_awta.data.samples import SampleConfig
 

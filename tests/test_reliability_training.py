@@ -14,7 +14,7 @@ import torch
 from data_prep.pipeline import run_pipeline
 from data_prep.source import Failure, SceneSource
 from data_prep.synthetic import SyntheticSource
-from tests.reliability_helpers import compose_train, train_tiny
+from tests.helpers.train_runs import compose_train, train_tiny
 from unitraj_awta.config_checks import ConfigError
 from unitraj_awta.data.cache import CacheError, CacheReader, read_column, rewrite_column
 from unitraj_awta.data.samples import SampleConfig
@@ -133,7 +133,7 @@ def test_d8_and_d21_on_a_finished_run(tmp_path, caches):
     from hydra import compose, initialize_config_dir
 
     import evaluate
-    from tests.reliability_helpers import REPO
+    from tests.helpers.real_data_copies import REPO
 
     train_dir, val_dir, empty = caches
     run = train_tiny(tmp_path, *_on(train_dir, val_dir))

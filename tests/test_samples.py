@@ -5,7 +5,7 @@ import dataclasses
 import numpy as np
 import pytest
 
-from tests.scenes import straight_scene, transform_scene
+from tests.helpers.known_scenes import straight_scene, transform_scene
 from unitraj_awta.data.features import FeatureConfig, agent_features, map_features
 from unitraj_awta.data.samples import SampleConfig, build_samples, resample_polylines, to_world
 from unitraj_awta.scene import ObjectType, PolylineType, SceneError

@@ -2,29 +2,14 @@
 history, plots; then evaluate.py and the plotting CLI on its checkpoint."""
 
 import json
-import os
-import subprocess
-import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
 import torch
 from hydra import compose, initialize_config_dir
 
+from tests.helpers.train_runs import REPO, TINY, run_script
 from unitraj_awta.data.samples import to_world
-
-REPO = Path(__file__).resolve().parents[1]
-TINY = ["data.synthetic.train_scenes=16", "data.synthetic.val_scenes=8", "data.batch_size=16",
-        "data.val_batch_size=16", "trainer.enable_progress_bar=false", "trainer.enable_model_summary=false"]
-
-
-def run_script(args, timeout=900):
-    env = {**os.environ, "WANDB_MODE": "disabled", "PYTHONPATH": str(REPO)}
-    proc = subprocess.run([sys.executable, *args], cwd=REPO, env=env, capture_output=True, text=True,
-                          timeout=timeout)
-    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-6000:]
-    return proc
 
 
 @pytest.fixture(scope="module")

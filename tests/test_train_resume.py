@@ -6,26 +6,8 @@ from pathlib import Path
 
 import pytest
 import torch
-from hydra import compose, initialize_config_dir
 
-REPO = Path(__file__).resolve().parents[1]
-
-
-def fit(tmp: Path, name: str, *overrides: str) -> Path:
-    import train
-
-    run_dir = tmp / name
-    with initialize_config_dir(str(REPO / "conf"), version_base="1.3"):
-        cfg = compose("train", [
-            f"paths.data_dir={tmp / 'data'}", f"run_dir={run_dir}", f"run_name={name}", "logger=csv",
-            "data.synthetic.train_scenes=16", "data.synthetic.val_scenes=8", "data.batch_size=16",
-            "data.val_batch_size=32", "trainer.max_epochs=2", "trainer.num_sanity_val_steps=0",
-            "trainer.log_every_n_steps=1", "trainer.enable_progress_bar=false",
-            "trainer.enable_model_summary=false", "callbacks.plots=null",
-            # dropout on, so that a resume that replayed other random numbers would show
-            "model.dropout=0.2", *overrides])
-    train.train(cfg)
-    return run_dir
+from tests.helpers.train_runs import fit
 
 
 def history(run: Path) -> list[dict]:

@@ -1,4 +1,5 @@
-"""Shared helpers of the tests/test_reliability_*.py files (issue 14's fault cases)."""
+"""Copies and edits of the real sample data, CLI runs, fault injection and tiny training runs: the
+setup of the tests/test_reliability_*.py files (issue 14's fault cases)."""
 
 from __future__ import annotations
 
@@ -13,7 +14,7 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 DATA = Path("/work/shared/data")
 WOMD = DATA / "womd" / "motion_data_one_scenario.tfrecord"
 AV2_ID = "0a1e6f0a-1817-4a98-b02e-db8c9327d151"
@@ -86,26 +87,3 @@ def np_save_failing_after(n_ok: int):
     return save
 
 
-# ------------------------------------------------------------------------------------------ training
-
-#: a run of seconds: tiny synthetic split, one epoch of one batch, no logger, no plots
-TINY_TRAIN = ["data.synthetic.train_scenes=16", "data.synthetic.val_scenes=8", "data.batch_size=16",
-              "data.val_batch_size=16", "trainer.enable_progress_bar=false", "trainer.enable_model_summary=false",
-              "trainer.max_epochs=1", "trainer.limit_train_batches=1", "trainer.limit_val_batches=1",
-              "trainer.num_sanity_val_steps=0", "logger=none", "callbacks.plots=null"]
-
-
-def compose_train(tmp: Path, *overrides: str, run: str = "run"):
-    from hydra import compose, initialize_config_dir
-
-    with initialize_config_dir(str(REPO / "conf"), version_base="1.3"):
-        return compose("train", [f"paths.data_dir={tmp / 'data'}", f"paths.output_dir={tmp / 'out'}",
-                                 f"run_dir={tmp / run}", "run_name=reliability", *TINY_TRAIN, *overrides])
-
-
-def train_tiny(tmp: Path, *overrides: str, run: str = "run") -> Path:
-    """Train the tiny run in-process; return its run folder."""
-    import train
-
-    train.train(compose_train(tmp, *overrides, run=run))
-    return tmp / run

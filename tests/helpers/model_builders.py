@@ -12,7 +12,7 @@ from omegaconf import OmegaConf
 from unitraj_awta.data.batch import Batch
 from unitraj_awta.models.intention_points import compute_intention_points, save_intention_points
 
-CONF = Path(__file__).resolve().parents[1] / "conf" / "model"
+CONF = Path(__file__).resolve().parents[2] / "conf" / "model"
 DATA = {"agent_feat_dim": 39, "map_feat_dim": 29, "future_len": 60, "past_len": 21}
 TINY = ("wayformer_tiny", "wayformer_polyline_tiny", "mtr_tiny")
 

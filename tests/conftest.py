@@ -1,0 +1,11 @@
+"""Settings every test shares: no wandb run (online or offline) from any test or the subprocesses it starts.
+
+Helpers shared by several test files live in tests/helpers/ (hand-made scenes, model builders, copies of
+the real sample data, tiny training runs); test files never import each other.
+"""
+
+from __future__ import annotations
+
+import os
+
+os.environ.setdefault("WANDB_MODE", "disabled")

@@ -1,0 +1,1 @@
+"""Shared helpers of the tests (no tests here): hand-made scenes, model builders, data copies and runs."""
