@@ -10,6 +10,7 @@ from __future__ import annotations
 import json
 import logging
 from collections.abc import Callable, Mapping
+from functools import partial
 from pathlib import Path
 from typing import Any
 
@@ -60,4 +61,5 @@ def synthetic_split_maker(data_cfg: Mapping[str, Any]) -> Callable[[], None] | N
     if not data_cfg.get("synthetic"):
         return None
     frozen = {k: data_cfg[k] for k in ("synthetic", "sample", "train_dir", "val_dir")}
-    return lambda: ensure_synthetic_splits(frozen)
+    # a partial of a module-level function, not a closure: ddp_spawn pickles the datamodule
+    return partial(ensure_synthetic_splits, frozen)

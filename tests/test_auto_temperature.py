@@ -97,6 +97,7 @@ def logged(run: Path, key: str) -> list[float]:
         return [float(r[key]) for r in csv.DictReader(f) if r.get(key) not in (None, "")]
 
 
+@pytest.mark.slow  # among the longest of the suite (--durations); CI runs it
 def test_auto_T0_in_training_is_checkpointed_and_resume_is_exact(tmp_path):
     straight = fit(tmp_path, "straight", *AUTO)
     ckpt = torch.load(straight / "checkpoints" / "last.ckpt", weights_only=True)

@@ -62,3 +62,13 @@ def test_datamodule_without_prepare_hook_builds_nothing(tmp_path):
     dm.prepare_data()
     assert not (tmp_path / "tr").exists()
     assert synthetic_split_maker({"train_dir": "a", "val_dir": "b", "sample": {}, "synthetic": None}) is None
+
+
+def test_prepare_hook_survives_pickling(tmp_path):
+    """ddp_spawn pickles the datamodule with its hook: the hook must pickle and still build the split."""
+    import pickle
+
+    data = {"train_dir": str(tmp_path / "tr"), "val_dir": str(tmp_path / "va"), "sample": CFG.to_dict(),
+            "synthetic": {"train_scenes": 2, "val_scenes": 1, "seed": 0}}
+    pickle.loads(pickle.dumps(synthetic_split_maker(data)))()
+    assert (tmp_path / "tr" / "manifest.json").is_file() and (tmp_path / "va" / "manifest.json").is_file()

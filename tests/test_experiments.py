@@ -88,6 +88,7 @@ def data_dir(tmp_path_factory):
     return tmp_path_factory.mktemp("experiments")
 
 
+@pytest.mark.slow  # one training step per experiment: the longest group of the suite; CI runs it
 @pytest.mark.parametrize("name", EXPERIMENTS)
 def test_one_step_with_the_tiny_model(name, data_dir):
     import train

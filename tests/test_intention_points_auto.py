@@ -120,6 +120,7 @@ def test_train_fills_null_points_inline_and_an_explicit_file_wins(cache, tmp_pat
     assert "intention_points" not in wayformer.model
 
 
+@pytest.mark.slow  # among the longest of the suite (--durations); CI runs it
 def test_train_py_mtr_nms_runs_with_no_extra_step(tmp_path):
     """`python train.py model=mtr_tiny_nms loss=wta` on a fresh synthetic split: the split is created,
     its points computed and stored beside it, and the run carries them in its config."""

@@ -63,6 +63,7 @@ def test_tiny_shapes_and_varying_sizes(name, sizes, points64):
         check_shapes(model, model(batch), B, N)
 
 
+@pytest.mark.slow  # among the longest of the suite (--durations); CI runs it
 @pytest.mark.parametrize("name,low,high", [("wayformer", 15.2e6, 16e6), ("mtr", 60e6, 65.2e6),
                                            ("mtr_nms", 60e6, 65.2e6)])
 def test_paper_size_parameters_and_one_forward(name, low, high, points64):

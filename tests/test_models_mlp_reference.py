@@ -39,6 +39,7 @@ def test_positions_are_scaled_to_metres():
     torch.testing.assert_close(pa.trajs[..., 2:], pb.trajs[..., 2:])
 
 
+@pytest.mark.slow  # among the longest of the suite (--durations); CI runs it
 def test_fits_a_batch_with_wta():
     m = model(num_polylines=16)
     batch = random_batch(batch_size=8, seed=1)

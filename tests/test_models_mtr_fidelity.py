@@ -128,6 +128,7 @@ def _decode(model, batch, anchors):
         return model.decoder(enc, anchors)["layer_trajs"]
 
 
+@pytest.mark.slow  # among the longest of the suite (--durations); CI runs it
 @pytest.mark.parametrize("train", [False, True])
 def test_zero_content_queries_differ_only_by_their_centres(train):
     """MTR's queries start with zero content, so a query is its intention point: queries with the same

@@ -127,6 +127,7 @@ def test_d8_empty_validation_cache_is_named(tmp_path, caches):
         train_tiny(tmp_path, *_on(train_dir, empty))
 
 
+@pytest.mark.slow  # among the longest of the suite (--durations); CI runs it
 def test_d8_and_d21_on_a_finished_run(tmp_path, caches):
     """One finished tiny run: evaluate.py on an empty cache is an error naming it (D8); resuming the
     finished run says there is nothing to train (D21)."""

@@ -15,6 +15,7 @@ def history(run: Path) -> list[dict]:
         return list(csv.DictReader(f))
 
 
+@pytest.mark.slow  # among the longest of the suite (--durations); CI runs it
 def test_resume_matches_uninterrupted_run(tmp_path):
     loss = "awta"
     straight = fit(tmp_path, "straight", f"loss={loss}")
