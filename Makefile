@@ -8,7 +8,10 @@ BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 export WANDB_MODE ?= offline
 
-.PHONY: install test train lint bench bench-gpu study study-report clean
+.PHONY: help install test test-all train lint format typecheck bench bench-gpu study study-report clean
+
+help: ## this list
+	@grep -E '^[a-z-]+:.*## ' $(MAKEFILE_LIST) | sed 's/:.*## /\t/' | expand -t 14
 
 $(STAMP): pyproject.toml Makefile
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -22,23 +25,33 @@ $(STAMP): pyproject.toml Makefile
 	  sys.exit(0 if torch.__version__==want else 'torch was replaced: %s -> %s' % (want, torch.__version__))"
 	touch $(STAMP)
 
-install: $(STAMP)
+install: $(STAMP) ## create .venv: torch (TORCH_SPEC), the package with its av2 / womd / dev extras
 
-test: install
+test: install ## the fast tests (-m "not slow", a few minutes); CI runs test-all
+	$(BIN)/python -m pytest -q -n 2 --dist loadfile -m "not slow" tests
+
+test-all: install ## every test, the slow end-to-end runs included (what CI runs)
 	$(BIN)/python -m pytest -q -n 2 --dist loadfile tests
 
-train: install
+train: install ## Wayformer-tiny with aWTA on the synthetic split (created on first use), CPU
 	$(BIN)/python train.py
 
-lint: install
-	$(BIN)/ruff check unitraj_awta data_prep studies tests benchmarks train.py evaluate.py
+PY_SOURCES := unitraj_awta data_prep studies tests benchmarks train.py evaluate.py
+lint: install ## ruff check
+	$(BIN)/ruff check $(PY_SOURCES)
 
-bench: install
+format: install ## ruff: sort imports and apply the safe fixes
+	$(BIN)/ruff check --fix $(PY_SOURCES)
+
+typecheck: install ## mypy on the library (settings in pyproject.toml)
+	$(BIN)/python -m mypy
+
+bench: install ## every benchmark, then docs/performance.md
 	$(BIN)/python -m benchmarks.run_all
 
 # On a GPU machine: bf16 training step of the paper-size models and the objective on the GPU
 # (benchmarks/results/gpu.json), then the report. Refuses to run without a GPU (`--smoke` checks it on CPU).
-bench-gpu: install
+bench-gpu: install ## on a GPU machine: bf16 step of the paper-size models and the objective, then the report
 	$(BIN)/python -m benchmarks.gpu_step
 	$(BIN)/python -m benchmarks.performance_report
 
@@ -51,5 +64,5 @@ study: install ## the WTA-family study, every run of studies/plan.py (resumable)
 study-report: install ## rebuild docs/study and BENCHMARKS.md's study tables from the finished runs
 	$(BIN)/python -m studies.wta report
 
-clean:
+clean: ## remove .venv, outputs, multirun
 	rm -rf $(VENV) outputs multirun

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
 import torch
 from torch.optim.lr_scheduler import LambdaLR
@@ -29,5 +29,5 @@ def step_decay(optimizer: torch.optim.Optimizer, milestones: Sequence[int] = (44
 
     MTR: AdamW lr 1e-4, ``milestones=[44, 48, 56, 58]``, ``gamma=0.5``, ``min_lr=1e-6``, stepped once per epoch.
     """
-    factors = [StepDecayFactor(milestones, gamma, min_lr / group["lr"]) for group in optimizer.param_groups]
+    factors: list[Callable[[int], float]] = [StepDecayFactor(milestones, gamma, min_lr / group["lr"]) for group in optimizer.param_groups]
     return LambdaLR(optimizer, lr_lambda=factors)

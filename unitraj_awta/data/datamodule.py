@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import lightning as L
 from torch.utils.data import DataLoader
@@ -60,7 +61,7 @@ class ForecastDataModule(L.LightningDataModule):
         self.prepare = prepare
         self.batch_size = batch_size
         self.val_batch_size = val_batch_size or batch_size
-        self.loader_kw = {"num_workers": num_workers, "pin_memory": pin_memory,
+        self.loader_kw: dict[str, Any] = {"num_workers": num_workers, "pin_memory": pin_memory,
                           "persistent_workers": persistent_workers and num_workers > 0,
                           "collate_fn": collate_samples}
         self.shuffle, self.drop_last = shuffle, drop_last
@@ -72,11 +73,12 @@ class ForecastDataModule(L.LightningDataModule):
 
     def _dataset(self, split: str) -> SampleDataset:
         if split not in self.datasets:
-            if not self.dirs[split]:
+            cache_dir = self.dirs[split]
+            if not cache_dir:
                 raise ValueError(f"data.{split}_dir is not set")
-            dataset = SampleDataset(self.dirs[split], self.sample, self.features)
+            dataset = SampleDataset(cache_dir, self.sample, self.features)
             if len(dataset) == 0:
-                raise CacheError(empty_cache_message(self.dirs[split], split, dataset.reader.manifest))
+                raise CacheError(empty_cache_message(cache_dir, split, dataset.reader.manifest))
             self.datasets[split] = dataset
         return self.datasets[split]
 

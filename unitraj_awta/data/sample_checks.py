@@ -88,7 +88,7 @@ CHECKS = {
 
 def sample_config_problems(cfg: Any) -> list[str]:
     """Every problem of a sample config (a `SampleConfig`, dataclass or mapping), as 'key=value: reason'."""
-    values = asdict(cfg) if is_dataclass(cfg) else dict(cfg) if isinstance(cfg, Mapping) else None
+    values = asdict(cfg) if is_dataclass(cfg) and not isinstance(cfg, type) else dict(cfg) if isinstance(cfg, Mapping) else None
     if values is None:
         return [f"a sample config must be a mapping, got {type(cfg).__name__}"]
     problems = []
