@@ -18,6 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from data_prep.source import Failure, SceneSource
+from unitraj_awta.geometry import wrap_angle
 from unitraj_awta.scene import ObjectType, PolylineType, Scene, TrackRole, polylines_to_arrays
 
 DT = 0.1
@@ -33,8 +34,6 @@ SIZES = {ObjectType.VEHICLE: (4.6, 1.9, 1.6), ObjectType.PEDESTRIAN: (0.6, 0.6, 
          ObjectType.CYCLIST: (1.8, 0.7, 1.7)}
 
 
-def _wrap(a):
-    return (a + np.pi) % (2 * np.pi) - np.pi
 
 
 def _left(d: np.ndarray) -> np.ndarray:
@@ -97,7 +96,7 @@ class _Junction:
         options = []
         for j, out in enumerate(self.outgoing):
             d3 = _tangents(out)[0]
-            turn = _wrap(np.arctan2(d3[1], d3[0]) - heading_in)
+            turn = wrap_angle(np.arctan2(d3[1], d3[0]) - heading_in)
             if j == arm:
                 kind = 3
             elif abs(turn) < np.pi / 4:
@@ -319,7 +318,7 @@ def _generate(rng: np.random.Generator, index: int, dense: bool, seed: int) -> t
     for a, (_, xy, hd, vel, v, _, _) in enumerate(tracks):
         positions[a, :, :2] = xy @ R.T + shift
         positions[a, :, 2] = 0.2
-        headings[a] = _wrap(hd + yaw)
+        headings[a] = wrap_angle(hd + yaw)
         velocities[a] = vel @ R.T
         valid[a] = v
     positions[~valid] = 0.0

@@ -15,6 +15,7 @@ from torch import nn
 from torchmetrics import Metric
 
 from unitraj_awta.data.labels import KALMAN_BUCKETS, TrajectoryType
+from unitraj_awta.geometry import last_valid_index
 from unitraj_awta.scene import ObjectType
 
 Tensor = torch.Tensor
@@ -25,8 +26,7 @@ SAMPLE_KEYS = ("minADE", "minFDE", "miss", "brier_minFDE", "wADE", "wFDE")
 
 def final_valid_index(gt_valid: Tensor) -> Tensor:
     """[B, T] bool -> [B] long index of the last valid step (T - 1 when none is valid)."""
-    T = gt_valid.shape[-1]
-    return T - 1 - torch.argmax(gt_valid.flip(-1).to(torch.int8), dim=-1)
+    return last_valid_index(gt_valid)
 
 
 def forecasting_metrics(pred_trajs: Tensor, pred_probs: Tensor, gt_trajs: Tensor, gt_valid: Tensor,

@@ -12,6 +12,8 @@ from dataclasses import dataclass, field, fields
 
 import torch
 
+from unitraj_awta.geometry import last_valid_index
+
 Tensor = torch.Tensor
 
 
@@ -119,7 +121,7 @@ def random_batch(batch_size: int = 4, num_agents: int = 8, num_polylines: int = 
     target_mask = torch.rand(B, T, generator=g) > 0.1
     target_mask[:, 0] = True
     target = torch.cumsum(torch.randn(B, T, 4, generator=g), dim=1) * target_mask[..., None]
-    final_idx = T - 1 - torch.argmax(target_mask.flip(-1).int(), dim=-1)
+    final_idx = last_valid_index(target_mask)
     agent_future_mask = (torch.rand(B, N, T, generator=g) > 0.2) & agent_mask.any(-1)[..., None]
     agent_future = torch.cumsum(torch.randn(B, N, T, 4, generator=g), dim=2) * agent_future_mask[..., None]
     batch = Batch(

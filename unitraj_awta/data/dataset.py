@@ -10,6 +10,7 @@ from unitraj_awta.data.batch import Batch
 from unitraj_awta.data.cache import CacheReader
 from unitraj_awta.data.features import FeatureConfig, agent_features, map_features
 from unitraj_awta.data.samples import SampleConfig
+from unitraj_awta.geometry import last_valid_index
 
 
 class SampleDataset(Dataset):
@@ -72,8 +73,7 @@ def collate_samples(items: list[dict]) -> Batch:
     agent_future = _pad([it["agent_future"] for it in items], np.float32)
     agent_future_mask = _pad([it["agent_future_mask"] for it in items], np.bool_)
     target_mask = agent_future_mask[:, 0]
-    T = target_mask.shape[1]
-    final_idx = T - 1 - torch.argmax(target_mask.flip(-1).to(torch.int8), dim=-1)
+    final_idx = last_valid_index(target_mask)
     return Batch(
         agent_feats=_pad([it["agent_feats"] for it in items], np.float32),
         agent_mask=_pad([it["agent_mask"] for it in items], np.bool_),

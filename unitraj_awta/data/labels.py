@@ -6,6 +6,8 @@ from enum import IntEnum
 
 import numpy as np
 
+from unitraj_awta.geometry import wrap_angle
+
 
 class TrajectoryType(IntEnum):
     STATIONARY = 0
@@ -28,8 +30,6 @@ _MAX_HEADING_DIFF_STRAIGHT = np.pi / 6.0
 KALMAN_BUCKETS = (("easy", 0.0, 30.0), ("medium", 30.0, 60.0), ("hard", 60.0, np.inf))
 
 
-def _wrap(a: float) -> float:
-    return float((a + np.pi) % (2 * np.pi) - np.pi)
 
 
 def classify_trajectory(start_xy: np.ndarray, start_heading: float, start_v: np.ndarray,
@@ -39,7 +39,7 @@ def classify_trajectory(start_xy: np.ndarray, start_heading: float, start_v: np.
     c, s = np.cos(start_heading), np.sin(start_heading)
     dx, dy = c * delta[0] + s * delta[1], -s * delta[0] + c * delta[1]
     max_speed = max(float(np.hypot(*start_v)), float(np.hypot(*end_v)))
-    heading_diff = _wrap(end_heading - start_heading)
+    heading_diff = float(wrap_angle(end_heading - start_heading))
     if max_speed < _MAX_SPEED_STATIONARY and float(np.hypot(*delta)) < _MAX_DISPLACEMENT_STATIONARY:
         return TrajectoryType.STATIONARY
     if abs(heading_diff) < _MAX_HEADING_DIFF_STRAIGHT:
