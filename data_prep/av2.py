@@ -375,16 +375,14 @@ class Av2Source(SceneSource):
     def read(self, item: str) -> Iterator[Scene | Failure]:
         directory = Path(item)
         record = directory.name
-        try:
+
+        def scene_or_missing() -> Scene | Failure:
             parquet, map_json = _scenario_files(directory)
             if parquet is None:
-                yield Failure(item, record, f"missing scenario parquet (scenario_*.parquet) in {directory}")
-                return
+                return Failure(item, record, f"missing scenario parquet (scenario_*.parquet) in {directory}")
             if not map_json.is_file():
-                yield Failure(item, record, f"missing map JSON {map_json.name} in {directory}")
-                return
-            yield scene_from_av2(parquet, map_json)
-        except SceneError as e:
-            yield Failure(item, record, str(e))
-        except Exception as e:  # never raise out of read: a corrupt parquet or JSON, ...
-            yield Failure(item, record, f"{type(e).__name__}: {e}")
+                return Failure(item, record, f"missing map JSON {map_json.name} in {directory}")
+            return scene_from_av2(parquet, map_json)
+
+        # a corrupt parquet or JSON, ...: a counted failure
+        yield self.guarded(item, record, scene_or_missing)

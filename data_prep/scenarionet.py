@@ -362,9 +362,4 @@ class ScenarioNetSource(SceneSource):
         if not isinstance(sd, dict):
             yield Failure(item, record, f"not a ScenarioNet scenario: a pickled {type(sd).__name__}")
             return
-        try:
-            yield scene_from_scenarionet(sd)
-        except SceneError as e:
-            yield Failure(item, record, str(e))
-        except Exception as e:  # never raise out of read
-            yield Failure(item, record, f"{type(e).__name__}: {e}")
+        yield self.guarded(item, record, lambda: scene_from_scenarionet(sd))

@@ -9,10 +9,10 @@ it and go on.
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import asdict, dataclass
 
-from unitraj_awta.scene import Scene
+from unitraj_awta.scene import Scene, SceneError
 
 #: a `Scene.meta` key starting with this is a note on an accepted scene (e.g. "note:focal_track_without_rows"
 #: -> what was odd); the pipeline counts notes by name in the manifest (`counts.scene_notes`, `notes`)
@@ -55,3 +55,19 @@ class SceneSource(ABC):
     @abstractmethod
     def read(self, item: str) -> Iterator[Scene | Failure]:
         """Scenes of one item, in a fixed order; `Failure` for each bad record (never raise)."""
+
+    @staticmethod
+    def guarded(file: str, record: str, build: Callable[[], Scene | Failure],
+                prefixes: tuple[tuple[type[Exception], str], ...] = ()) -> Scene | Failure:
+        """``build()``, or the `Failure` of what it raised (`read` never raises): an exception of a kind in
+        `prefixes` as that prefix + its message, a `SceneError` as its message (it names the problem),
+        anything else as 'Type: message'."""
+        try:
+            return build()
+        except Exception as e:
+            for kind, prefix in prefixes:
+                if isinstance(e, kind):
+                    return Failure(file, record, prefix + str(e))
+            if isinstance(e, SceneError):
+                return Failure(file, record, str(e))
+            return Failure(file, record, f"{type(e).__name__}: {e}")

@@ -519,11 +519,5 @@ class WomdSource(SceneSource):
         except OSError as e:
             yield Failure(path, record, f"cannot read file: {e}")
             return
-        try:
-            yield scene_from_womd_bytes(payload)
-        except DecodeError as e:
-            yield Failure(path, record, f"not a Scenario proto: {e}")
-        except SceneError as e:
-            yield Failure(path, record, str(e))
-        except Exception as e:  # never raise out of read: name what went wrong
-            yield Failure(path, record, f"{type(e).__name__}: {e}")
+        yield self.guarded(path, record, lambda: scene_from_womd_bytes(payload),
+                           prefixes=((DecodeError, "not a Scenario proto: "),))
