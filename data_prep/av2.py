@@ -26,7 +26,7 @@ from av2.geometry.interpolate import NUM_CENTERLINE_INTERP_PTS, compute_midpoint
 from av2.map.lane_segment import LaneMarkType, LaneType
 from av2.map.map_api import ArgoverseStaticMap
 
-from data_prep.source import NOTE_PREFIX, Failure, SceneSource
+from data_prep.source import NOTE_PREFIX, DirectorySource, Failure
 from unitraj_awta.scene import ObjectType, PolylineType, Scene, SceneError, TrackRole, close_polygon
 
 #: AV2's official current frame: 50 observed steps (5 s) then 60 to predict (6 s), 110 in all.
@@ -343,7 +343,7 @@ def _scenario_files(directory: Path) -> tuple[Path | None, Path]:
     return parquet, directory / f"log_map_archive_{sid}.json"
 
 
-class Av2Source(SceneSource):
+class Av2Source(DirectorySource):
     """An AV2 split directory (e.g. `train/`) of scenario directories; one work item per scenario.
 
     `input_dir` may also be a single scenario directory.
@@ -351,12 +351,6 @@ class Av2Source(SceneSource):
 
     name = "av2"
     items_per_shard = 64
-
-    def __init__(self, input_dir: str | os.PathLike):
-        self.input_dir = Path(input_dir).expanduser()
-
-    def settings(self) -> dict:
-        return {"input": os.path.abspath(self.input_dir)}
 
     def work_items(self) -> list[str]:
         root = self.input_dir

@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from data_prep.source import Failure, SceneSource
+from data_prep.source import DirectorySource, Failure
 from unitraj_awta.scene import (
     ObjectType,
     PolylineType,
@@ -333,17 +333,11 @@ def database_files(db_dir: str | os.PathLike) -> list[str]:
     return sorted(os.path.normpath(root / sub / name) for name, sub in mapping.items())
 
 
-class ScenarioNetSource(SceneSource):
+class ScenarioNetSource(DirectorySource):
     """A ScenarioNet database directory; one work item per `sd_*.pkl` (trusted input only: pickle)."""
 
     name = "scenarionet"
     items_per_shard = 64
-
-    def __init__(self, input_dir: str | os.PathLike):
-        self.input_dir = Path(input_dir).expanduser()
-
-    def settings(self) -> dict:
-        return {"input": os.path.abspath(self.input_dir)}
 
     def work_items(self) -> list[str]:
         return database_files(self.input_dir)

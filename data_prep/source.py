@@ -8,9 +8,11 @@ it and go on.
 
 from __future__ import annotations
 
+import os
 from abc import ABC, abstractmethod
 from collections.abc import Callable, Iterator
 from dataclasses import asdict, dataclass
+from pathlib import Path
 
 from unitraj_awta.scene import Scene, SceneError
 
@@ -71,3 +73,13 @@ class SceneSource(ABC):
             if isinstance(e, SceneError):
                 return Failure(file, record, str(e))
             return Failure(file, record, f"{type(e).__name__}: {e}")
+
+
+class DirectorySource(SceneSource):
+    """A source read from one input directory (AV2 split, ScenarioNet database); its path is its setting."""
+
+    def __init__(self, input_dir: str | os.PathLike):
+        self.input_dir = Path(input_dir).expanduser()
+
+    def settings(self) -> dict:
+        return {"input": os.path.abspath(self.input_dir)}
