@@ -17,8 +17,9 @@ from hydra import compose, initialize_config_dir
 from hydra.utils import instantiate
 
 from benchmarks.bench_models import mode_spread, real_samples
-from tests.test_models_support import build, replace
-from tests.test_pipeline_real import DATA, ROOT
+from tests.helpers.model_builders import build, replace
+from tests.helpers.real_data_copies import DATA
+from tests.helpers.real_data_copies import REPO as ROOT
 from unitraj_awta.data.batch import Batch, random_batch
 from unitraj_awta.models import Wayformer, WayformerPolyline
 

@@ -29,7 +29,7 @@ import pytest
 
 from data_prep.presets import PRESETS
 from data_prep.scenarionet import ScenarioNetSource
-from tests.scenes import straight_scene
+from tests.helpers.known_scenes import straight_scene
 from unitraj_awta.data.map_selection import interpolate_from_start, split_pieces
 from unitraj_awta.data.samples import SampleConfig, build_samples, path_length
 from unitraj_awta.scene import ObjectType, PolylineType, polylines_to_arrays
