@@ -112,6 +112,35 @@ def bench_preprocessing(tmp: Path, repeat: int, unitraj_python: str | None, unit
     return rows
 
 
+def bench_preset(name: str, scenes: int, tmp: Path) -> dict:
+    cfg = SampleConfig(**PRESETS[name])
+    rng_scenes = [generate_scene(np.random.default_rng([0, i]), i, dense=True) for i in range(scenes)]
+    t0 = time.perf_counter()
+    n_samples = 0
+    for s in rng_scenes:
+        n_samples += len(build_samples(s, cfg)[0])
+    build_s = time.perf_counter() - t0
+    out = tmp / name
+    t0 = time.perf_counter()
+    run_pipeline(SyntheticSource(scenes, dense=True), out, cfg, progress=False)
+    pipeline_s = time.perf_counter() - t0
+    reader = CacheReader(out)
+    per_sample = reader.nbytes() / max(len(reader), 1)
+    ds = SampleDataset(str(out))
+    res = {"preset": name, "scenes": scenes, "samples": n_samples,
+           "samples_per_s_per_core": n_samples / build_s, "ms_per_sample": 1000 * build_s / n_samples,
+           "pipeline_scenes_per_s": scenes / pipeline_s, "bytes_per_sample": per_sample,
+           "vs_unitraj": per_sample / UNITRAJ_BYTES[name]}
+    order = np.random.default_rng(0).permutation(len(ds))
+    for workers in (0, 2):
+        loader = DataLoader(torch.utils.data.Subset(ds, order.tolist()), batch_size=32, num_workers=workers,
+                            collate_fn=collate_samples)
+        t0 = time.perf_counter()
+        n = sum(b.batch_size for b in loader)
+        res[f"read_samples_per_s_{workers}w"] = n / (time.perf_counter() - t0)
+    return res
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--scenes", type=int, default=64)
