@@ -35,7 +35,7 @@ from unitraj_awta.module import ForecastModule
 
 log = logging.getLogger("train")
 
-# OneCycleLR stepped once per epoch is the paper's schedule (SPEC §2), not a mistake
+# OneCycleLR stepped once per epoch is the paper's schedule (docs/method.md §2), not a mistake
 warnings.filterwarnings("ignore", message=r".*OneCycleLR. scheduler is using 'interval': 'epoch'.*")
 
 # the logger's run name: the job's overrides, or the job name when there are none

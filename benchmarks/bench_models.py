@@ -28,7 +28,7 @@ from benchmarks.machine import cpu_name as cpu_model
 ROOT = Path(__file__).resolve().parents[1]
 RESULTS = ROOT / "benchmarks" / "results" / "models.json"
 DATA = {"agent_feat_dim": 39, "map_feat_dim": 29, "future_len": 60, "past_len": 21}
-# batch sizes of the protocol (SPEC §8): agents N, polylines M, points per polyline P
+# batch sizes of the protocol (docs/method.md §8): agents N, polylines M, points per polyline P
 SIZES = {"wayformer": (32, 384, 30), "wayformer_polyline": (32, 384, 30), "mtr": (64, 768, 20),
          "mtr_nms": (64, 768, 20), "wayformer_tiny": (32, 128, 20), "wayformer_polyline_tiny": (32, 128, 20),
          "mtr_tiny": (32, 128, 20)}

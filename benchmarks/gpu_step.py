@@ -4,7 +4,7 @@
     .venv/bin/python -m benchmarks.gpu_step --smoke          # tiny configs, a few steps, runs on the CPU too
 
 Per config: one training step = forward under bf16 autocast (``trainer=gpu`` trains bf16-mixed), the
-aWTA objective, backward and an AdamW step, on random batches at the protocol's sizes (SPEC §8, as
+aWTA objective, backward and an AdamW step, on random batches at the protocol's sizes (docs/method.md §8, as
 `bench_models`). Reported: samples/s/GPU (median step time after warm-up steps, the device synchronised
 around each step) and peak memory (``torch.cuda.max_memory_allocated``; the process's peak RSS on a
 CPU). The anchor is the paper's throughput for MTR on AV2, about 750 samples/s per GPU on 8 x A100

@@ -7,7 +7,7 @@ import dataclasses
 
 from unitraj_awta.data.samples import SampleConfig
 
-# UniTraj's sizes (SPEC §8); the window and map range are shared.
+# UniTraj's sizes (docs/method.md §8); the window and map range are shared.
 PRESETS: dict[str, dict] = {
     "wayformer": {"max_agents": 32, "max_polylines": 384, "max_points": 30, "map_selection": "box"},
     "mtr": {"max_agents": 64, "max_polylines": 768, "max_points": 20, "map_selection": "split"},

@@ -10,8 +10,6 @@ from __future__ import annotations
 import re
 from pathlib import Path
 
-import pytest
-
 ROOT = Path(__file__).resolve().parents[1]
 CODE_DIRS = ("unitraj_awta", "data_prep", "conf", "benchmarks", "tests")
 CODE_FILES = ("train.py", "evaluate.py")
@@ -111,21 +109,6 @@ def test_docs_references_in_code_and_docs_resolve():
     assert not bad, "references that do not resolve:\n" + "\n".join(bad)
 
 
-def test_method_doc_has_every_section_the_code_cites_by_its_old_name():
-    """Until the sweep: every "SPEC §N[.M]" (and a list following it) names a section of docs/method.md,
-    so replacing "SPEC" by "docs/method.md" keeps every citation valid."""
-    have = headings(ROOT / "docs" / "method.md")
-    missing = []
-    for path in code_files() + doc_files():
-        for lineno, line in enumerate(path.read_text(encoding="utf-8").splitlines(), 1):
-            for name, sec in references(line.replace("SPEC §", "docs/method.md §")):
-                if name == "docs/method.md" and sec not in have:
-                    missing.append(f"{path.relative_to(ROOT)}:{lineno}: §{sec}")
-    assert not missing, "sections cited but missing from docs/method.md:\n" + "\n".join(missing)
-
-
-@pytest.mark.xfail(strict=True, reason="sweep pending: the code still cites SPEC §N / DESIGN.md; remove this "
-                                       "mark once they all point at docs/method.md")
 def test_no_reference_to_notes_outside_the_repository():
     stale = [f"{p.relative_to(ROOT)}:{i}: {line.strip()}"
              for p in code_files() + doc_files()

@@ -1,4 +1,4 @@
-"""The paper's experiment configs: SPEC values, and every one composes and trains one step on synthetic
+"""The paper's experiment configs: the values of docs/method.md, and every one composes and trains one step on synthetic
 data with the tiny model of its family."""
 
 from pathlib import Path
@@ -10,7 +10,7 @@ from omegaconf import OmegaConf
 REPO = Path(__file__).resolve().parents[1]
 EXPERIMENTS = sorted(p.stem for p in (REPO / "conf" / "experiment").glob("*.yaml"))
 
-# SPEC §1 defaults table: T0 / rho of aWTA per model x dataset (the released configs)
+# docs/method.md §1 defaults table: T0 / rho of aWTA per model x dataset (the released configs)
 AWTA = {"mtr_av2_awta": (10.0, 0.834), "mtr_womd_awta": (10.0, 0.834),
         "wayformer_av2_awta": (12.0, 0.89), "wayformer_womd_awta": (8.0, 0.834)}
 

@@ -18,7 +18,7 @@ PROG = Progress(epoch=4, step=1000, max_epochs=30)
 
 
 def ref_nll(p, y, m):
-    """p [B, T, 5+], y [B, T, 2], m [B, T] float -> [B]; written from the SPEC §2 formula."""
+    """p [B, T, 5+], y [B, T, 2], m [B, T] float -> [B]; written from the docs/method.md §2 formula."""
     lsx = torch.clamp(p[..., 2], -1.609, 5.0)
     lsy = torch.clamp(p[..., 3], -1.609, 5.0)
     r = torch.clamp(p[..., 4], -0.5, 0.5)

@@ -1,4 +1,4 @@
-"""Schedules: pure functions of Progress (SPEC §1 defaults table, §6.2, §7)."""
+"""Schedules: pure functions of Progress (docs/method.md §1 defaults table, §6.2, §7)."""
 
 import pytest
 
@@ -12,7 +12,7 @@ def T(epoch, T0=10.0, rho=0.834, **kw):
 def test_exponential_per_completed_epoch_as_official_code():
     assert T(0) == 10.0
     assert T(3) == pytest.approx(10 * 0.834**3, rel=1e-12)
-    assert T(100) == pytest.approx(1.3e-7, rel=0.05)  # SPEC §1 table
+    assert T(100) == pytest.approx(1.3e-7, rel=0.05)  # docs/method.md §1 table
     assert T(114) > 1e-8 and T(115) == 1e-8 and T(10_000) == 1e-8  # floor first hit at epoch 115
     assert T(100, T0=12.0, rho=0.89) == pytest.approx(1.0e-4, rel=0.05)  # Wayformer AV2
     # unit=epoch ignores the fraction of the current epoch: T is constant within an epoch

@@ -1,4 +1,4 @@
-"""The annealed-MCL toy of SPEC §5: WTA collapses hypotheses onto the barycenter, aWTA uses them all."""
+"""The annealed-MCL toy of docs/method.md §5: WTA collapses hypotheses onto the barycenter, aWTA uses them all."""
 
 import pytest
 import torch
@@ -11,7 +11,7 @@ NUM_HYP, EPOCHS = 49, 200
 
 
 def run_toy(method: str, seed: int) -> tuple[float, int]:
-    """Train the SPEC §5 model with `method`; return (distortion, hypotheses that win >= 1 point)."""
+    """Train the docs/method.md §5 model with `method`; return (distortion, hypotheses that win >= 1 point)."""
     torch.manual_seed(seed)
     g = torch.Generator().manual_seed(1000 + seed)
     y = torch.cat([c + 0.1 * torch.randn(1000, 2, generator=g) for c in CENTERS])  # [N, 2], fixed

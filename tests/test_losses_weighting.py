@@ -1,4 +1,4 @@
-"""hypothesis_weights and the DAC partition on hand-computed cases (SPEC §1)."""
+"""hypothesis_weights and the DAC partition on hand-computed cases (docs/method.md §1)."""
 
 import math
 
@@ -24,7 +24,7 @@ def test_rwta_095_001_at_k6():
 
 
 def test_rwta_equals_its_mixture_form():
-    # (1 - K eps / (K - 1)) * 1_WTA + eps / (K - 1)   (SPEC §1)
+    # (1 - K eps / (K - 1)) * 1_WTA + eps / (K - 1)   (docs/method.md §1)
     K, eps = 6, 0.05
     d = torch.randn(32, K)
     mix = (1 - K * eps / (K - 1)) * hypothesis_weights("wta", d) + eps / (K - 1)

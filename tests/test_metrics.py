@@ -1,4 +1,4 @@
-"""Metrics against av2's reference implementation, and the epoch aggregation (SPEC §4)."""
+"""Metrics against av2's reference implementation, and the epoch aggregation (docs/method.md §4)."""
 
 import numpy as np
 import pytest

@@ -1,4 +1,4 @@
-"""Optimizer and LR schedule per model family from config (SPEC §2)."""
+"""Optimizer and LR schedule per model family from config (docs/method.md §2)."""
 
 from pathlib import Path
 

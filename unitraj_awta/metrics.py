@@ -1,4 +1,4 @@
-"""Forecasting metrics (SPEC §4): per-sample values and their DDP-correct epoch aggregation.
+"""Forecasting metrics (docs/method.md §4): per-sample values and their DDP-correct epoch aggregation.
 
 `forecasting_metrics` gives per-sample tensors; `ForecastingMetrics` (a torchmetrics `Metric`) keeps sums
 and counts per group, reduced with ``sum`` across processes, so the epoch value is the mean over all
@@ -33,7 +33,7 @@ def forecasting_metrics(pred_trajs: Tensor, pred_probs: Tensor, gt_trajs: Tensor
                         miss_threshold: float = 2.0) -> dict[str, Tensor]:
     """Per-sample minADE / minFDE / miss / Brier-minFDE (and probability-weighted wADE / wFDE).
 
-    Definitions (SPEC §4, as `av2.datasets.motion_forecasting.eval.metrics` on the valid steps):
+    Definitions (docs/method.md §4, as `av2.datasets.motion_forecasting.eval.metrics` on the valid steps):
     ADE_k is the mean L2 error over the valid steps, FDE_k the L2 error at the last valid step;
     minADE / minFDE are the minima over k; miss = minFDE > `miss_threshold` (strict); Brier-minFDE =
     minFDE + (1 - p_j)^2 with j = argmin_k FDE_k (first index on ties); wADE = sum_k p_k ADE_k, wFDE likewise.
@@ -80,7 +80,7 @@ def forecasting_metrics(pred_trajs: Tensor, pred_probs: Tensor, gt_trajs: Tensor
 
 
 def metric_names(num_modes: int = 6) -> dict[str, str]:
-    """Per-sample key -> reported name (DESIGN.md: minADE6, minFDE6, miss_rate, brier_minFDE6, ...)."""
+    """Per-sample key -> reported name (docs/method.md §4.3: minADE6, minFDE6, miss_rate, brier_minFDE6, ...)."""
     k = num_modes
     return {"minADE": f"minADE{k}", "minFDE": f"minFDE{k}", "miss": "miss_rate",
             "brier_minFDE": f"brier_minFDE{k}", "wADE": f"wADE{k}", "wFDE": f"wFDE{k}"}

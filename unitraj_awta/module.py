@@ -310,7 +310,7 @@ def datamodule_for(module: ForecastModule, overrides: Mapping[str, Any] | None =
 
 
 class MetricsFileWriter(L.Callback):
-    """Writes ``metrics.json`` (the last validation's metrics, DESIGN.md keys) and appends one row per
+    """Writes ``metrics.json`` (the last validation's metrics, docs/method.md §4.3 keys) and appends one row per
     validation epoch to ``history.csv`` in the run directory. Rank zero only; skips the sanity check.
 
     metrics.json: ``minADE6``, ``minFDE6``, ``miss_rate``, ``brier_minFDE6`` (+ wADE6, wFDE6, loss, count),

@@ -9,7 +9,7 @@ from torch.optim.lr_scheduler import LambdaLR
 
 
 class StepDecayFactor:
-    """``max(gamma ** #{m in milestones: epoch >= m}, floor)``: MTR's LambdaLR factor (SPEC §2).
+    """``max(gamma ** #{m in milestones: epoch >= m}, floor)``: MTR's LambdaLR factor (docs/method.md §2).
 
     A class, not a closure, so `LambdaLR.state_dict` can save it and a resumed run gets the same one.
     """

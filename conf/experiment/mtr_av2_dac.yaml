@@ -1,5 +1,5 @@
 # @package _global_
-# MTR + Divide-and-conquer WTA on AV2 (paper baseline, reimplemented: SPEC §1).
+# MTR + Divide-and-conquer WTA on AV2 (paper baseline, reimplemented: docs/method.md §1).
 defaults:
   - base/mtr_av2
   - override /loss: dac
@@ -7,4 +7,4 @@ defaults:
 loss:
   stage_epochs: null  # 150 epochs split evenly into the depths 0, 1, 2, 3
   assign: ade
-  cls_reduction: sum    # CE summed over the device batch, as MTR/UniTraj (SPEC §2, §6.9)
+  cls_reduction: sum    # CE summed over the device batch, as MTR/UniTraj (docs/method.md §2, §6.9)

@@ -1,5 +1,5 @@
 # @package _global_
-# Vanilla MTR on AV2 (SPEC §3): 64 intention-point queries, WTA on the anchor nearest the GT endpoint
+# Vanilla MTR on AV2 (docs/method.md §3): 64 intention-point queries, WTA on the anchor nearest the GT endpoint
 # (not on predictions), NMS (2.5 m) from 64 to 6 modes at inference.
 defaults:
   - base/mtr_av2
@@ -13,4 +13,4 @@ model:
 
 loss:
   assign: anchor
-  cls_reduction: sum    # CE summed over the device batch, as MTR/UniTraj (SPEC §2, §6.9)
+  cls_reduction: sum    # CE summed over the device batch, as MTR/UniTraj (docs/method.md §2, §6.9)

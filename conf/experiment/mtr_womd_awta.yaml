@@ -11,4 +11,4 @@ loss:
   schedule: exp
   schedule_unit: epoch
   assign: ade
-  cls_reduction: sum    # CE summed over the device batch, as MTR/UniTraj (SPEC §2, §6.9)
+  cls_reduction: sum    # CE summed over the device batch, as MTR/UniTraj (docs/method.md §2, §6.9)

@@ -1,5 +1,5 @@
 # @package _global_
-# Wayformer + Relaxed WTA on AV2 (paper baseline, reimplemented: SPEC §1).
+# Wayformer + Relaxed WTA on AV2 (paper baseline, reimplemented: docs/method.md §1).
 defaults:
   - base/wayformer_av2
   - override /loss: rwta

@@ -1,4 +1,4 @@
-# Annealed Winner-Takes-All: q = softmax(-D / T(t)) over the K hypotheses (SPEC §1).
+# Annealed Winner-Takes-All: q = softmax(-D / T(t)) over the K hypotheses (docs/method.md §1).
 # T0 (and T) are in metres of ADE: the units of the assignment distance D (metres of FDE with assign=fde).
 # T(t) = max(T0 * rho^t, T_min) (exp) or max(T0 * (1 - t / linear_end), T_min) (linear, never <= 0).
 # Dataset/model values (e.g. Wayformer AV2 T0=12 rho=0.89) are set by experiment configs.
@@ -15,7 +15,7 @@ T_min: 1.0e-8
 linear_end: 100       # linear schedule reaches T_min at t = linear_end (in schedule_unit)
 assign: ade           # ade | fde (last valid step) — D is detached
 use_last: true        # q and k* from the last decoder layer, reused for all layers (MTR)
-regression: nll       # per-hypothesis loss weighted by q: nll (GMM NLL, SPEC §2) | l2 | squared_l2
+regression: nll       # per-hypothesis loss weighted by q: nll (GMM NLL, docs/method.md §2) | l2 | squared_l2
 reg_weight: 1.0
 vel_weight: 0.5       # velocity L1, used only when the prediction has 7 channels (MTR)
 cls_weight: 1.0

@@ -5,7 +5,7 @@ stage_epochs: null    # null: trainer.max_epochs split evenly into the stages (i
 schedule_unit: epoch  # epoch | fractional_epoch | step (then stage_epochs counts steps and must be set)
 assign: ade
 use_last: true
-regression: nll       # per-hypothesis loss weighted by q: nll (GMM NLL, SPEC §2) | l2 | squared_l2
+regression: nll       # per-hypothesis loss weighted by q: nll (GMM NLL, docs/method.md §2) | l2 | squared_l2
 reg_weight: 1.0
 vel_weight: 0.5       # velocity L1, used only when the prediction has 7 channels (MTR)
 cls_weight: 1.0

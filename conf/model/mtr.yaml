@@ -4,7 +4,7 @@ agent_feat_dim: ${data.agent_feat_dim}
 map_feat_dim: ${data.map_feat_dim}
 past_len: ${data.past_len}
 future_len: ${data.future_len}
-# SPEC §2: KMeans(6, random_state=42, n_init="auto") over MTR's 64 VEHICLE intention points, frozen.
+# docs/method.md §2: KMeans(6, random_state=42, n_init="auto") over MTR's 64 VEHICLE intention points, frozen.
 # Or a path to an npz from `python -m data_prep intention-points` (64 per type are reduced to 6).
 intention_points: [[139.33, 0.24], [33.74, -17.87], [39.37, 28.96], [10.73, 10.22], [81.27, 1.06], [194.08, 1.16]]
 num_queries: 6

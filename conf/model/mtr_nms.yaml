@@ -1,4 +1,4 @@
-# Vanilla MTR (WTA + NMS baseline, SPEC §3): 64 queries, one per intention point, NMS to 6 at 2.5 m.
+# Vanilla MTR (WTA + NMS baseline, docs/method.md §3): 64 queries, one per intention point, NMS to 6 at 2.5 m.
 _target_: unitraj_awta.models.mtr.MTR
 agent_feat_dim: ${data.agent_feat_dim}
 map_feat_dim: ${data.map_feat_dim}

@@ -1,4 +1,4 @@
-# MTR's optimisation (SPEC §2): AdamW lr 1e-4, weight decay 0.01; lr x0.5 at epochs 44, 48, 56, 58,
+# MTR's optimisation (docs/method.md §2): AdamW lr 1e-4, weight decay 0.01; lr x0.5 at epochs 44, 48, 56, 58,
 # floor 1e-6; gradient-norm clip 1000. Chosen by `model=mtr*` (train.yaml: `optim: ${model}`).
 optimizer:
   _target_: torch.optim.AdamW

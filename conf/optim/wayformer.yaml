@@ -1,4 +1,4 @@
-# Wayformer's optimisation (SPEC §2): AdamW eps 1e-4 (torch's default weight decay 0.01) with OneCycleLR,
+# Wayformer's optimisation (docs/method.md §2): AdamW eps 1e-4 (torch's default weight decay 0.01) with OneCycleLR,
 # max_lr 2e-4 over max_epochs epoch-steps, pct_start 0.02, div 100, final_div 10; gradient-norm clip 5.
 optimizer:
   _target_: torch.optim.AdamW

@@ -22,10 +22,10 @@ class Batch:
     """Collated agent-centric samples.
 
     Attributes:
-        agent_feats: [B, N, Tp, Fa] float, per-frame agent features (Fa = 18 + Tp; SPEC §8 layout).
+        agent_feats: [B, N, Tp, Fa] float, per-frame agent features (Fa = 18 + Tp; docs/method.md §8 layout).
         agent_mask: [B, N, Tp] bool, frame valid.
         agent_type: [B, N] long, `ObjectType` (0 for padding).
-        map_feats: [B, M, P, Fm] float, per-point map features (Fm = 29; SPEC §8 layout).
+        map_feats: [B, M, P, Fm] float, per-point map features (Fm = 29; docs/method.md §8 layout).
         map_mask: [B, M, P] bool, point valid.
         target: [B, T, 4] float, future x, y, vx, vy of the predicted agent (zero where invalid).
         target_mask: [B, T] bool.

@@ -1,4 +1,4 @@
-"""Model features from a sample's base quantities (SPEC §8 layout), computed at load time.
+"""Model features from a sample's base quantities (docs/method.md §8 layout), computed at load time.
 
 Agent features, per frame (Fa = 18 + Tp, 39 at Tp = 21):
     0:3 x, y, z · 3:6 length, width, height · 6:11 one-hot vehicle / pedestrian / cyclist / is-target /

@@ -1,4 +1,4 @@
-"""`Scene` -> agent-centric samples, following UniTraj's protocol (SPEC §8) with its bugs fixed.
+"""`Scene` -> agent-centric samples, following UniTraj's protocol (docs/method.md §8) with its bugs fixed.
 
 One sample per agent to predict: its window of `past_len` frames (incl. the current one) and
 `future_len` frames, the nearest context agents, and the nearest map segments, all in the agent's

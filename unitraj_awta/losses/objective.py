@@ -1,4 +1,4 @@
-"""The full multi-hypothesis objective: assignment, WTA-family weights, weighted regression, scores (SPEC §1, §2).
+"""The full multi-hypothesis objective: assignment, WTA-family weights, weighted regression, scores (docs/method.md §1, §2).
 
     L = mean over decoder layers l of [ mean_b( reg_w * sum_k q_bk NLL_lbk + vel_w * sum_k q_bk VEL_lbk )
                                         + cls_w * reduce_b CE(logits_lb, k*_b) ]
@@ -99,10 +99,10 @@ class MultiHypothesisLoss(nn.Module):
         assign: ``ade``, ``fde`` or ``anchor`` (vanilla MTR; use with ``method="wta"``).
         use_last: q and k* from the last decoder layer, reused for all layers (MTR_wo_anchor); False:
             each layer its own.
-        regression: per-hypothesis loss weighted by q: ``nll`` (GMM NLL, SPEC §2), ``l2``, ``squared_l2``
+        regression: per-hypothesis loss weighted by q: ``nll`` (GMM NLL, docs/method.md §2), ``l2``, ``squared_l2``
             (summed over valid steps).
         reg_weight, vel_weight, cls_weight, dense_weight: weights of the parts.
-        cls_reduction: ``mean`` over the batch, or ``sum`` (the MTR/UniTraj quirk, SPEC §2).
+        cls_reduction: ``mean`` over the batch, or ``sum`` (the MTR/UniTraj quirk, docs/method.md §2).
 
     Samples without any valid future step get zero weight: they add nothing to the value or the gradient,
     and the batch means are over the samples with a valid future (the same as ``mean_b`` when all are).
@@ -237,7 +237,7 @@ class MultiHypothesisLoss(nn.Module):
 
 
 def dense_future_loss(dense_future: Tensor, batch: Batch) -> Tensor:
-    """MTR's single-mode dense-future loss over all agents (SPEC §2), unchanged by aWTA.
+    """MTR's single-mode dense-future loss over all agents (docs/method.md §2), unchanged by aWTA.
 
     Per agent: GMM NLL (+ velocity L1 when C >= 7, weight 1) summed over its valid future steps; averaged
     over the agents with any valid future step (denominator >= 1); mean over the batch.

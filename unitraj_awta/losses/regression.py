@@ -1,4 +1,4 @@
-"""Per-hypothesis regression losses, summed over the valid steps (SPEC §2).
+"""Per-hypothesis regression losses, summed over the valid steps (docs/method.md §2).
 
 Every function works on any leading dimensions that broadcast: for K hypotheses pass
 ``pred: [B, K, T, C]`` with ``target: [B, 1, T, 2]`` and ``mask: [B, 1, T]`` and get ``[B, K]`` in one

@@ -1,4 +1,4 @@
-"""Schedules of the WTA family: pure functions of the training progress (SPEC §1, §7).
+"""Schedules of the WTA family: pure functions of the training progress (docs/method.md §1, §7).
 
 Nothing here keeps state. The temperature of aWTA, EWTA's ``top_n`` and DAC's ``depth`` are computed
 from a `Progress` (completed epochs, global step) each time, so a resumed run continues with exactly the
@@ -64,7 +64,7 @@ def exponential_temperature(t: float, T0: float, rho: float, T_min: float = 1e-8
 def linear_temperature(t: float, T0: float, t_end: float = 100.0, T_min: float = 1e-8) -> float:
     """``max(T0 * (1 - t / t_end), T_min)``: reaches the floor at ``t_end`` and stays there.
 
-    The official code hit T = 0 at epoch 100 and went negative after (its clamp never ran, SPEC §6.2);
+    The official code hit T = 0 at epoch 100 and went negative after (its clamp never ran, docs/method.md §6.2);
     here the floor is a plain float ``max``, so T is never <= 0.
     """
     if T0 <= 0 or T_min <= 0 or t_end <= 0:

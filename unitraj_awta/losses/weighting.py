@@ -1,4 +1,4 @@
-"""Hypothesis weights q[b, k] of the WTA family (SPEC §1, Table I of the paper).
+"""Hypothesis weights q[b, k] of the WTA family (docs/method.md §1, Table I of the paper).
 
 `hypothesis_weights` is the only place that computes WTA-family weights. It is pure: the schedule values
 (temperature, top_n, depth) are passed in, see `schedules`.

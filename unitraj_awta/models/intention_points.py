@@ -21,7 +21,7 @@ from unitraj_awta.scene import ObjectType
 
 OBJECT_TYPE_NAMES = ("VEHICLE", "PEDESTRIAN", "CYCLIST")
 
-# SPEC §2: KMeans(6, random_state=42, n_init="auto") over MTR's 64 VEHICLE points (sklearn 1.9.1),
+# docs/method.md §2: KMeans(6, random_state=42, n_init="auto") over MTR's 64 VEHICLE points (sklearn 1.9.1),
 # frozen because the clustering is version-dependent.
 FROZEN_SIX_VEHICLE = np.array([[139.33, 0.24], [33.74, -17.87], [39.37, 28.96], [10.73, 10.22],
                                [81.27, 1.06], [194.08, 1.16]], dtype=np.float32)

@@ -1,6 +1,6 @@
 """MTR (Shi et al. 2022) in plain PyTorch: no `knn_cuda` / `attention_cuda`, runs on CPU.
 
-Two settings (SPEC §2, §3):
+Two settings (docs/method.md §2, §3):
 - `model=mtr`: 6 queries from the k-means intention points (frozen centres), NMS off; inference returns
   the 6 modes with a softmax over their logits (MTR_wo_anchor, the aWTA setting);
 - `model=mtr_nms`: 64 queries (one per intention point), NMS to 6 modes at 2.5 m at inference.

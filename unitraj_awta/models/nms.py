@@ -1,4 +1,4 @@
-"""Endpoint NMS of vanilla MTR (SPEC §3), as a pure function over tensors."""
+"""Endpoint NMS of vanilla MTR (docs/method.md §3), as a pure function over tensors."""
 
 from __future__ import annotations
 
@@ -12,7 +12,7 @@ def batch_nms(trajs: Tensor, probs: Tensor, num_keep: int = 6, threshold: float 
               renormalize: bool = True) -> tuple[Tensor, Tensor, Tensor]:
     """Greedy non-maximum suppression on trajectory endpoints.
 
-    Algorithm (SPEC §3, MTR's `batch_nms`): sort the modes by probability; a mode covers every mode
+    Algorithm (docs/method.md §3, MTR's `batch_nms`): sort the modes by probability; a mode covers every mode
     whose endpoint (step T-1, valid or not) lies closer than `threshold` (itself included); `num_keep`
     times take the argmax of the working scores, zero all modes it covers and mark it -1 so it is never
     picked again. When every remaining score is 0 the argmax falls back to the highest-scored

@@ -40,7 +40,7 @@ def select_top(pred: Prediction, k: int = 6) -> Prediction:
 
 
 def select_nms(pred: Prediction, k: int = 6, threshold: float = 2.5, renormalize: bool = True) -> Prediction:
-    """NMS on endpoints (SPEC §3) from all modes to k; `probs` = kept scores (renormalised or raw)."""
+    """NMS on endpoints (docs/method.md §3) from all modes to k; `probs` = kept scores (renormalised or raw)."""
     probs = torch.softmax(pred.logits.float(), dim=-1)
     trajs, kept_probs, idx = batch_nms(pred.trajs, probs, num_keep=k, threshold=threshold,
                                        renormalize=renormalize)

@@ -1,5 +1,5 @@
 # @package _global_
-# MTR on Argoverse 2, as the paper's code (SPEC §2, §8): 64 agents x 768 polylines x 20 points per sample,
+# MTR on Argoverse 2, as the paper's code (docs/method.md §2, §8): 64 agents x 768 polylines x 20 points per sample,
 # 8 GPUs x 32 = 256 per step, 150 epochs, seed 42, top-5 checkpoints by val minFDE6.
 # Optimizer / LR schedule: conf/optim/mtr.yaml (AdamW 1e-4, x0.5 at 44/48/56/58, clip 1000).
 # The loss comes from the experiment that includes this file.

@@ -1,5 +1,5 @@
 # @package _global_
-# Wayformer on Argoverse 2, as the paper's code (SPEC §2, §8): 32 agents x 384 polylines x 30 points per sample,
+# Wayformer on Argoverse 2, as the paper's code (docs/method.md §2, §8): 32 agents x 384 polylines x 30 points per sample,
 # 8 GPUs x 16 = 128 per step, 150 epochs, seed 42, top-5 checkpoints by val minFDE6.
 # Optimizer / LR schedule: conf/optim/wayformer.yaml (AdamW eps 1e-4, OneCycle 2e-4, clip 5).
 # The loss comes from the experiment that includes this file.
