@@ -8,7 +8,7 @@ BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 export WANDB_MODE ?= offline
 
-.PHONY: help install test test-all train lint format typecheck bench bench-gpu study study-report clean
+.PHONY: help install test test-slow test-all train lint format typecheck bench bench-gpu study study-report clean
 
 help: ## this list
 	@grep -E '^[a-z-]+:.*## ' $(MAKEFILE_LIST) | sed 's/:.*## /\t/' | expand -t 14
@@ -30,8 +30,10 @@ install: $(STAMP) ## create .venv: torch (TORCH_SPEC), the package with its av2 
 test: install ## the fast tests (-m "not slow", a few minutes); CI runs test-all
 	$(BIN)/python -m pytest -q -n 2 --dist loadfile -m "not slow" tests
 
-test-all: install ## every test, the slow end-to-end runs included (what CI runs)
-	$(BIN)/python -m pytest -q -n 2 --dist loadfile tests
+test-slow: install ## only the slow end-to-end tests (-m slow)
+	$(BIN)/python -m pytest -q -n 2 --dist loadfile -m slow tests
+
+test-all: test test-slow ## every test: the fast set, then the slow end-to-end runs (what CI runs)
 
 train: install ## Wayformer-tiny with aWTA on the synthetic split (created on first use), CPU
 	$(BIN)/python train.py
