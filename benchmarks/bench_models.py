@@ -38,8 +38,9 @@ BATCH = 32
 ANCHORS = "UniTraj on this machine: Wayformer 17.8 s and 9.6 GB for this step; MTR cannot run on CPU."
 
 
-def matmul_peak(dtype_name: str = "float32", n: int = 2048, repeats: int = 5) -> float:
-    """Best achieved FLOP/s of an n x n matmul."""
+def matmul_peak(dtype_name: str = "float32", n: int = 2048, repeats: int = 5, clock=time.perf_counter) -> float:
+    """Best achieved FLOP per second of `clock` (wall by default; time.process_time: per CPU-second) of an
+    n x n matmul."""
     import torch
 
     dtype = getattr(torch, dtype_name)
@@ -47,9 +48,9 @@ def matmul_peak(dtype_name: str = "float32", n: int = 2048, repeats: int = 5) ->
     a @ b
     best = float("inf")
     for _ in range(repeats):
-        t = time.perf_counter()
+        t = clock()
         a @ b
-        best = min(best, time.perf_counter() - t)
+        best = min(best, clock() - t)
     return 2 * n ** 3 / best
 
 

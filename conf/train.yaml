@@ -7,7 +7,7 @@ defaults:
   - data: synthetic
   - model: wayformer_tiny
   - optim: ${model}
-  - loss: awta
+  - loss: awta_auto
   - trainer: cpu
   - logger: wandb
   - experiment: null

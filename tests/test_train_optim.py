@@ -67,3 +67,17 @@ def test_optim_follows_model_and_can_be_overridden():
     assert compose_train(["model=mtr_nms"]).optim.optimizer.lr == 1e-4
     assert compose_train(["model=wayformer_tiny"]).optim.scheduler._target_.endswith("OneCycleLR")
     assert compose_train(["model=wayformer", "optim=mtr"]).optim.gradient_clip_val == 1000
+
+
+def test_default_run_config():
+    """`python train.py` (issue 13 item 6): Wayformer-tiny (the paper's network class), aWTA with the paper's
+    T0 rule cooled by half the run, 64 polylines per synthetic sample; the paper experiments keep the
+    official fixed schedule."""
+    cfg = compose_train([])
+    assert cfg.model._target_ == compose_train(["model=wayformer"]).model._target_
+    assert cfg.loss.method == "awta" and cfg.loss.T0 == "auto" and cfg.loss.cool_by == 0.5
+    assert cfg.loss.T_end == 0.1
+    assert cfg.data.sample.max_polylines == 64 and cfg.data.synthetic.train_scenes == 1500
+    paper = compose_train(["experiment=wayformer_av2_awta"])
+    assert (paper.loss.T0, paper.loss.rho, paper.loss.cool_by) == (12.0, 0.89, None)
+    assert compose_train(["loss=awta"]).loss.T0 == 10.0

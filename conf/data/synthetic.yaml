@@ -7,7 +7,7 @@ train_dir: ${paths.data_dir}/${data.split_name}/train
 val_dir: ${paths.data_dir}/${data.split_name}/val
 test_dir: null
 synthetic:
-  train_scenes: 600
+  train_scenes: 1500
   val_scenes: 150
   seed: 0
 sample:
@@ -15,7 +15,7 @@ sample:
   future_len: 60
   current_frame: null        # synthetic scenes have their current frame at index 20
   max_agents: 32
-  max_polylines: 384
+  max_polylines: 64
   max_points: 30
   point_spacing: 0.5
   map_range: 100.0
