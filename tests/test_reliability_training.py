@@ -34,8 +34,9 @@ def caches(tmp_path_factory):
         def read(self, item):
             yield Failure("nothing", item, "no scene here")
 
-    # synthetic splits keep our map rule (conf/data/synthetic.yaml); SampleConfig() defaults to UniTraj's
-    sample = SampleConfig(map_selection="resample")
+    # synthetic splits keep our map rule and their 64 polylines (conf/data/synthetic.yaml); SampleConfig()
+    # defaults to UniTraj's
+    sample = SampleConfig(map_selection="resample", max_polylines=64)
     run_pipeline(SyntheticSource(16, seed=0), tmp / "train", sample, progress=False)
     run_pipeline(SyntheticSource(8, seed=1), tmp / "val", sample, progress=False)
     run_pipeline(Nothing(), tmp / "empty", sample, progress=False)
@@ -59,7 +60,9 @@ def test_d3_non_finite_loss_stops_training_naming_step_and_samples(tmp_path, cac
     rewrite_column(poisoned / "shard_00000", "agent_future", future)
     first = CacheReader(poisoned)[0]
     with pytest.raises(NonFiniteError, match=r"non-finite loss \(\w+\) at step \d+ \(epoch 0, batch 0\)") as e:
-        train_tiny(tmp_path, *_on(poisoned, val_dir), "data.shuffle=false")
+        # loss=awta (fixed T0): with the default T0=auto the absurd future makes the measured T0 overflow
+        # and the cooling rate 0, which stops the run first with a ValueError (issue 13 report)
+        train_tiny(tmp_path, *_on(poisoned, val_dir), "data.shuffle=false", "loss=awta")
     assert f"{first.scenario_id}/{first.track_id} (#0)" in str(e.value)
     run = tmp_path / "run"
     assert not list((run / "checkpoints").glob("*.ckpt"))  # no checkpoint at all, NaN or not
