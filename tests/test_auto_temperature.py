@@ -89,6 +89,17 @@ def test_auto_T0_with_cool_by_sets_rho_from_the_measured_T0():
     assert T == pytest.approx(0.1, rel=1e-6)
 
 
+def test_auto_T0_refuses_a_non_finite_measurement():
+    """An absurd future (1e30 m) must stop with a message, not turn T0 into inf and rho into 0."""
+    loss = MultiHypothesisLoss("awta", T0=1.0, rho=0.5)
+    auto = AutoTemperature(auto=True, batches=2, cool_by=0.5, T_end=0.1)
+    batch = random_batch(batch_size=3, seed=0)
+    batch.target[0, 5, 0] = float("inf")
+    with pytest.raises(FloatingPointError, match="loss.T0=auto: the mean ADE of training batch 0"):
+        auto.observe(torch.randn(3, 6, 60, 5), batch, loss)
+    assert auto.seen == 0 and loss.T0 == 1.0
+
+
 AUTO = ("loss=awta", "loss.T0=auto", "loss.T0_auto_batches=3", "loss.cool_by=0.5", "loss.T_end=0.1")
 
 

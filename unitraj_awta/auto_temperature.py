@@ -18,6 +18,7 @@ same T0 (and, mid-measurement, the same running sums).
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Mapping
 from typing import Any
 
@@ -128,6 +129,11 @@ class AutoTemperature:
         if count == 0:  # no valid sample anywhere: the batch tells nothing, it is not counted
             return None
         mean = total / count
+        if not math.isfinite(mean):
+            # a non-finite ADE means absurd targets or predictions: T0 would overflow and rho become 0
+            raise FloatingPointError(f"loss.T0=auto: the mean ADE of training batch {self.seen} is {mean} "
+                                     f"(non-finite targets or predictions?); check the cache's coordinates "
+                                     f"or set a numeric loss.T0")
         self.ade_sum += mean
         self.seen += 1
         self.apply(loss_fn)
