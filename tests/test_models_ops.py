@@ -13,7 +13,14 @@ from unitraj_awta.models.layers import (
     mlp,
     sine_embedding,
 )
-from unitraj_awta.models.local_attention import knn_neighbors, local_attention, neighbor_mask
+from unitraj_awta.models.local_attention import (
+    _gathered,
+    gathered_attention,
+    knn_neighbors,
+    local_attention,
+    neighbor_mask,
+    unique_neighbors,
+)
 from unitraj_awta.models.mtr_decoder import nearest_to_waypoints
 from unitraj_awta.models.nms import batch_nms
 from unitraj_awta.models.prediction import Prediction
@@ -229,3 +236,47 @@ def test_select_nms_and_select_top():
     six = Prediction(trajs=trajs[:, :6], logits=p[:, :6])
     same = select_top(six, 6)
     assert same.trajs is six.trajs and torch.allclose(same.probs, torch.softmax(p[:, :6], -1))
+
+
+def _attention_inputs(dtype=torch.float64):
+    g = torch.Generator().manual_seed(3)
+    B, H, N, E = 2, 3, 20, 8
+    pos = torch.randn(B, N, 2, generator=g) * 5
+    valid = torch.rand(B, N, generator=g) > 0.25
+    valid[1, 3:] = False  # fewer valid tokens than neighbours: padded neighbour lists
+    qkv = [torch.randn(B, H, N, E, generator=g, dtype=dtype).requires_grad_() for _ in range(3)]
+    return pos, valid, qkv
+
+
+def test_gathered_attention_equals_the_dense_mask_path_with_gradients():
+    pos, valid, (q, k, v) = _attention_inputs()
+    idx, ok = knn_neighbors(pos, valid, 6)
+    for lists in ((idx, ok), (torch.cat([idx, idx[..., :2]], -1), torch.cat([ok, ok[..., :2]], -1))):  # + repeats
+        dense = local_attention(q, k, v, *lists)
+        gathered = gathered_attention(q, k, v, *lists)
+        torch.testing.assert_close(gathered, dense, atol=1e-10, rtol=1e-10)
+        w = torch.randn_like(dense)
+        g_dense = torch.autograd.grad((dense * w).sum(), (q, k, v))
+        g_gath = torch.autograd.grad((gathered * w).sum(), (q, k, v))
+        for a, b in zip(g_gath, g_dense):
+            torch.testing.assert_close(a, b, atol=1e-10, rtol=1e-10)
+
+
+def test_gathered_attention_dropout_is_seeded_and_backward_replays_it():
+    pos, valid, (q, k, v) = _attention_inputs(torch.float32)
+    idx, ok = knn_neighbors(pos, valid, 6)
+    outs, grads = [], []
+    for seed in (0, 0, 1):
+        torch.manual_seed(seed)
+        out = gathered_attention(q, k, v, idx, ok, dropout_p=0.5)
+        outs.append(out)
+        grads.append(torch.autograd.grad(out.sum(), q)[0])
+    assert torch.isfinite(outs[0]).all()
+    assert torch.equal(outs[0], outs[1]) and torch.equal(grads[0], grads[1])
+    assert not torch.equal(outs[0], outs[2])
+    assert not torch.allclose(outs[0], gathered_attention(q, k, v, idx, ok))
+    # the recomputed backward uses the forward's dropout mask: compare with the un-checkpointed graph
+    torch.manual_seed(0)
+    ref = _gathered(q, k, v, idx, unique_neighbors(idx, ok), 0.5)
+    torch.testing.assert_close(ref, outs[0])
+    torch.testing.assert_close(torch.autograd.grad(ref.sum(), q)[0], grads[0])

@@ -161,13 +161,16 @@ class MultiHeadAttention(nn.Module):
         self.v_proj = nn.Linear(kv_dim, dim)
         self.out_proj = nn.Linear(dim, dim)
 
+    def heads(self, query: Tensor, key: Tensor, value: Tensor) -> tuple[Tensor, Tensor, Tensor]:
+        """query [B, Q, dim], key / value [B, S, kv_dim] -> projected q [B, H, Q, D], k, v [B, H, S, D]."""
+        h = self.num_heads
+        return (split_heads(self.q_proj(query), h), split_heads(self.k_proj(key), h),
+                split_heads(self.v_proj(value), h))
+
     def forward(self, query: Tensor, key: Tensor, value: Tensor,
                 mask: Tensor | AttentionMask | None = None) -> Tensor:
         """query [B, Q, dim], key / value [B, S, kv_dim], mask [B, Q|1, S] bool or prepared -> [B, Q, dim]."""
-        h = self.num_heads
-        q = split_heads(self.q_proj(query), h)
-        k = split_heads(self.k_proj(key), h)
-        v = split_heads(self.v_proj(value), h)
+        q, k, v = self.heads(query, key, value)
         out = attend(q, k, v, mask, self.dropout if self.training else 0.0)
         return self.out_proj(merge_heads(out))
 

@@ -5,11 +5,20 @@ sets are found with `topk` and turned into a boolean attention mask for
 `scaled_dot_product_attention`: on CPU and GPU its fused kernels keep memory linear in the number
 of tokens, which a gather of k keys per token ([B, N, k, C], saved for backward) does not, and on
 this CPU the masked fused kernel was also faster than gather + scatter-add backward.
+
+With dropout on the attention weights (training), the fused kernels do not apply and the math path
+would keep [B, H, N, N] weights, their dropout mask and the dropped weights for backward in every
+layer. `gathered_attention` then works as MTR's `attention_cuda`: scores over the k gathered keys
+only, dropout on those k weights, and recomputation in backward instead of saving the gathered
+keys and values (memory linear in N).
 """
 
 from __future__ import annotations
 
 import torch
+
+import torch.nn.functional as F
+from torch.utils.checkpoint import checkpoint
 
 from unitraj_awta.models.layers import attend
 
@@ -69,3 +78,40 @@ def local_attention(q: Tensor, k: Tensor, v: Tensor, idx: Tensor, idx_valid: Ten
         [B, H, Q, Ev]; queries without a valid neighbour get 0.
     """
     return attend(q, k, v, neighbor_mask(idx, idx_valid, k.shape[2]), dropout_p)
+
+
+def unique_neighbors(idx: Tensor, idx_valid: Tensor) -> Tensor:
+    """idx / idx_valid [B, Q, n] -> [B, Q, n] bool: valid and not a repeat of an earlier valid entry."""
+    n = idx.shape[-1]
+    same = (idx[..., :, None] == idx[..., None, :]) & idx_valid[..., None, :]  # [B, Q, n, n]
+    earlier = torch.ones(n, n, dtype=torch.bool, device=idx.device).tril(-1)
+    return idx_valid & ~(same & earlier).any(-1)
+
+
+def _gathered(q: Tensor, k: Tensor, v: Tensor, idx: Tensor, ok: Tensor, dropout_p: float) -> Tensor:
+    B, H, Q, E = q.shape
+    rows = torch.arange(B, device=idx.device)[:, None, None]
+    kg = k.transpose(1, 2)[rows, idx]  # [B, Q, n, H, E]
+    vg = v.transpose(1, 2)[rows, idx]  # [B, Q, n, H, Ev]
+    scores = torch.einsum("bqhe,bqnhe->bqhn", q.transpose(1, 2), kg) / E ** 0.5  # [B, Q, H, n]
+    has_key = ok.any(-1)  # [B, Q]
+    allowed = (ok | ~has_key[..., None])[:, :, None, :]  # rows without a key: softmax over 0s, zeroed below
+    weights = scores.masked_fill(~allowed, float("-inf")).softmax(-1)
+    if dropout_p > 0:
+        weights = F.dropout(weights, dropout_p, training=True)
+    out = torch.einsum("bqhn,bqnhv->bqhv", weights, vg) * has_key[:, :, None, None].to(q.dtype)
+    return out.transpose(1, 2)  # [B, H, Q, Ev]
+
+
+def gathered_attention(q: Tensor, k: Tensor, v: Tensor, idx: Tensor, idx_valid: Tensor,
+                       dropout_p: float = 0.0) -> Tensor:
+    """`local_attention` computed on the gathered neighbours: [B, Q, H, n] weights instead of [B, H, Q, S].
+
+    Same args and result as `local_attention`; dropout falls on the n neighbour weights. Under autograd
+    the gathered keys / values ([B, Q, n, H, E]) are recomputed in backward rather than saved
+    (activation checkpointing, with the dropout RNG state replayed), so memory stays linear in Q.
+    """
+    ok = unique_neighbors(idx, idx_valid)
+    if torch.is_grad_enabled() and (q.requires_grad or k.requires_grad or v.requires_grad):
+        return checkpoint(_gathered, q, k, v, idx, ok, dropout_p, use_reentrant=False)
+    return _gathered(q, k, v, idx, ok, dropout_p)

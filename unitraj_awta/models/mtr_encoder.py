@@ -14,9 +14,10 @@ from unitraj_awta.models.layers import (
     MultiHeadAttention,
     PolylineEncoder,
     attention_mask,
+    merge_heads,
     sine_embedding,
 )
-from unitraj_awta.models.local_attention import knn_mask
+from unitraj_awta.models.local_attention import gathered_attention, knn_neighbors, neighbor_mask
 
 Tensor = torch.Tensor
 
@@ -56,10 +57,20 @@ class LocalEncoderLayer(nn.Module):
         self.norm2 = nn.LayerNorm(dim)
         self.drop = nn.Dropout(dropout)
 
-    def forward(self, x: Tensor, pos: Tensor, mask: Tensor | AttentionMask) -> Tensor:
-        """x [B, S, d], pos [B, S, d] (embedded), mask [B, S, S] bool or prepared -> [B, S, d]."""
+    def forward(self, x: Tensor, pos: Tensor, mask: Tensor | AttentionMask,
+                neighbors: tuple[Tensor, Tensor] | None = None) -> Tensor:
+        """x [B, S, d], pos [B, S, d] (embedded), mask [B, S, S] bool or prepared -> [B, S, d].
+
+        neighbors: the same graph as (idx, idx_valid) [B, S, k]; given, training with dropout attends
+        over the gathered k neighbours (`gathered_attention`, memory linear in S) instead of the mask.
+        """
         qk = x + pos
-        x = self.norm1(x + self.drop(self.attn(qk, qk, x, mask)))
+        if neighbors is not None and self.training and self.attn.dropout > 0:
+            q, k, v = self.attn.heads(qk, qk, x)
+            attn = self.attn.out_proj(merge_heads(gathered_attention(q, k, v, *neighbors, self.attn.dropout)))
+        else:
+            attn = self.attn(qk, qk, x, mask)
+        x = self.norm1(x + self.drop(attn))
         return self.norm2(x + self.drop(self.ff(x)))
 
 
@@ -101,10 +112,11 @@ class MTREncoder(nn.Module):
         pos = torch.cat([agent_pos, map_pos], dim=1)
         valid = torch.cat([agent_valid, map_valid], dim=1)
         # one additive mask for all layers: the k-NN graph is fixed by the positions
-        mask = attention_mask(knn_mask(pos, valid, self.knn), x.dtype)
+        neighbors = knn_neighbors(pos, valid, self.knn)
+        mask = attention_mask(neighbor_mask(*neighbors, pos.shape[1]), x.dtype)
         pos_embed = sine_embedding(pos, self.dim).to(x.dtype)
         for layer in self.layers:
-            x = layer(x, pos_embed, mask)
+            x = layer(x, pos_embed, mask, neighbors)
         x = x * valid.unsqueeze(-1).to(x.dtype)
         N = agent.shape[1]
         return {"agent": x[:, :N], "map": x[:, N:], "agent_pos": agent_pos, "map_pos": map_pos,
