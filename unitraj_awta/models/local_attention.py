@@ -16,7 +16,6 @@ keys and values (memory linear in N).
 from __future__ import annotations
 
 import torch
-
 import torch.nn.functional as F
 from torch.utils.checkpoint import checkpoint
 
