@@ -25,12 +25,12 @@ import numpy as np
 import torch
 
 from benchmarks.machine import cpu_name
+from benchmarks.synthetic_exports import write_synthetic_exports
 from data_prep.av2 import Av2Source
 from data_prep.pipeline import run_pipeline
 from data_prep.presets import PRESETS
-from data_prep.synthetic import SyntheticSource, generate_scene
+from data_prep.synthetic import SyntheticSource
 from data_prep.womd import WomdSource
-from data_prep.writers import write_av2_scenario, write_womd_tfrecord
 from unitraj_awta.data.cache import CacheReader, read_column
 from unitraj_awta.data.dataset import SampleDataset
 from unitraj_awta.data.samples import SampleConfig
@@ -110,11 +110,7 @@ def main() -> None:
     size_rows, read_rows = [], []
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
-        scenes = [generate_scene(np.random.default_rng([7, i]), i, dense=True, seed=7) for i in range(args.scenes)]
-        for s in scenes:
-            write_av2_scenario(s, tmp / "av2_raw")
-        (tmp / "womd_raw").mkdir()
-        write_womd_tfrecord(tmp / "womd_raw" / "synthetic.tfrecord", scenes)
+        write_synthetic_exports(tmp, args.scenes)
         inputs = [("av2 (real sample)", shared / "av2", lambda: Av2Source(shared / "av2")),
                   ("womd (real sample)", shared / "womd", lambda: WomdSource(shared / "womd")),
                   ("av2 (synthetic export)", tmp / "av2_raw", lambda: Av2Source(tmp / "av2_raw")),

@@ -21,16 +21,14 @@ import tempfile
 import time
 from pathlib import Path
 
-import numpy as np
 import torch
 
 from benchmarks.machine import cpu_name
+from benchmarks.synthetic_exports import write_synthetic_exports
 from data_prep.av2 import Av2Source
 from data_prep.presets import PRESETS
 from data_prep.scenarionet import ScenarioNetSource
-from data_prep.synthetic import generate_scene
 from data_prep.womd import WomdSource
-from data_prep.writers import write_av2_scenario, write_womd_tfrecord
 from unitraj_awta.data.cache import CacheReader
 from unitraj_awta.data.samples import SampleConfig, build_samples
 
@@ -84,11 +82,7 @@ def main() -> None:
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
-        scenes = [generate_scene(np.random.default_rng([7, i]), i, dense=True, seed=7) for i in range(args.scenes)]
-        for s in scenes:
-            write_av2_scenario(s, tmp / "av2_raw")
-        (tmp / "womd_raw").mkdir()
-        write_womd_tfrecord(tmp / "womd_raw" / "synthetic.tfrecord", scenes)
+        write_synthetic_exports(tmp, args.scenes)
         nus = tmp / "nuscenes"
         shutil.copytree(SHARED / "scenarionet" / "nuscenes_mini", nus)
         raw = {"av2": tmp / "av2_raw", "womd": tmp / "womd_raw", "scenarionet": nus}
