@@ -9,6 +9,9 @@ from pathlib import Path
 
 import pytest
 from hydra import compose, initialize_config_dir
+from omegaconf import OmegaConf
+
+from data_prep.splits import ensure_synthetic_splits
 
 # end-to-end runs of train.py: among the longest of the suite (--durations); CI runs them
 pytestmark = pytest.mark.slow
@@ -58,7 +61,6 @@ def test_two_nodes_one_process_each_metrics_equal_single_process(tmp_path):
     """`trainer.num_nodes=2`, one process per node, started externally as a cluster launcher does
     (MASTER_ADDR / MASTER_PORT / NODE_RANK / LOCAL_RANK / WORLD_SIZE, gloo on localhost): both ranks train
     together, the metrics equal a single process evaluating the same checkpoint."""
-    from hydra.utils import instantiate
 
     import evaluate
 
@@ -67,7 +69,7 @@ def test_two_nodes_one_process_each_metrics_equal_single_process(tmp_path):
             "data.batch_size=8", "data.val_batch_size=4"]
     # the split exists before the ranks start (each "node" has a local rank 0 that would prepare it)
     with initialize_config_dir(str(REPO / "conf"), version_base="1.3"):
-        instantiate(compose("train", data).data).prepare_data()
+        ensure_synthetic_splits(OmegaConf.to_container(compose("train", data).data, resolve=True))
     args = [sys.executable, "train.py", *data, f"hydra.run.dir={run}", "logger=none", "trainer.max_epochs=1",
             "trainer.accelerator=cpu", "trainer.devices=1", "trainer.num_nodes=2", "trainer.strategy=ddp",
             "trainer.num_sanity_val_steps=0", "callbacks.plots=null", "trainer.enable_progress_bar=false",
