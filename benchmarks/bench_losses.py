@@ -8,7 +8,7 @@ Cases (issue 16's table):
   over 64 agents, K = 6 and 64 (MF_aWTA's MTR_wo_anchor decoder loss + dense-future loss).
 
 Three versions run alternately on the same tensors (so load on a shared machine hits all alike):
-- ``ours``: `MultiHypothesisLoss(method="awta")`, configured as the official run (MTR: CE summed over the
+- ``ours``: `MultiHypothesisLoss(AnnealedWTA())`, configured as the official run (MTR: CE summed over the
   batch, velocity weight 0.5, dense weight 1).
 - ``official aWTA``: `official_wayformer` / `official_mtr`, transcriptions of the official code's
   structure (plain autograd; the winner's NLL computed first as the official code does, then a loop
@@ -37,8 +37,9 @@ import torch.nn.functional as F
 
 from benchmarks.machine import cpu_name as cpu_model
 from unitraj_awta.data.batch import random_batch
-from unitraj_awta.losses import MultiHypothesisLoss, Progress, native
+from unitraj_awta.losses import AnnealedWTA, MultiHypothesisLoss, Progress, native
 from unitraj_awta.models.prediction import Prediction
+from unitraj_awta.module import loss_inputs
 
 PROGRESS = Progress(epoch=5, step=0, max_epochs=150)
 RESULTS = Path(__file__).resolve().parent / "results" / "losses.json"
@@ -201,12 +202,12 @@ def rel(a: torch.Tensor, b: torch.Tensor) -> float:
 def run_case(case: str, K: int, threads: int, repeats: int, bandwidth: float) -> dict:
     pred, batch, leaves = make_inputs(case, K)
     mtr = case == "mtr"
-    ours = MultiHypothesisLoss(method="awta", T0=10.0, rho=0.834, vel_weight=0.5,
+    ours = MultiHypothesisLoss(AnnealedWTA(T0=10.0, rho=0.834), vel_weight=0.5,
                                cls_reduction="sum" if mtr else "mean", dense_weight=1.0 if mtr else 0.0)
-    temperature = ours.schedule_values(PROGRESS, K)["temperature"]
+    temperature = ours.weighting.schedule_values(PROGRESS, K)["temperature"]
     official = official_mtr if mtr else official_wayformer
     res = time_alternating({
-        "ours": lambda: ours(pred, batch, PROGRESS)[0],
+        "ours": lambda: ours(**loss_inputs(pred, batch), progress=PROGRESS)[0],
         "official_awta": lambda: official(pred, batch, temperature, awta=True),
         "official_wta": lambda: official(pred, batch, temperature, awta=False),
     }, leaves, repeats)

@@ -151,7 +151,8 @@ def child(name: str, repeats: int, bf16: bool, step_too: bool = True) -> dict:
     from torch.utils.flop_counter import FlopCounterMode
 
     from unitraj_awta.data.batch import random_batch
-    from unitraj_awta.losses import MultiHypothesisLoss, Progress
+    from unitraj_awta.losses import AnnealedWTA, MultiHypothesisLoss, Progress
+    from unitraj_awta.module import loss_inputs
 
     model = build_model(name).train()
     N, M, P = SIZES[name]
@@ -161,7 +162,7 @@ def child(name: str, repeats: int, bf16: bool, step_too: bool = True) -> dict:
                 "polylines": M, "points": P, "step_s": None, "spread": initial_spread(name),
                 "threads": torch.get_num_threads()}
     batch = random_batch(BATCH, N, M, P, past_len=DATA["past_len"], future_len=DATA["future_len"], seed=0)
-    loss_fn = MultiHypothesisLoss("awta")
+    loss_fn = MultiHypothesisLoss(AnnealedWTA())
     progress = Progress(0, 0)
     rss_before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
 
@@ -169,7 +170,7 @@ def child(name: str, repeats: int, bf16: bool, step_too: bool = True) -> dict:
         ctx = torch.autocast("cpu", dtype=torch.bfloat16) if bf16 else contextlib.nullcontext()
         with ctx:
             pred = model(batch)
-            loss, _ = loss_fn(pred, batch, progress)
+            loss, _ = loss_fn(**loss_inputs(pred, batch), progress=progress)
         loss.backward()
         model.zero_grad(set_to_none=True)
 

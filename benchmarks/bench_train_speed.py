@@ -54,7 +54,7 @@ def measure(model: str, max_polylines: int, data_dir: str, steps: int) -> dict:
 
     def step(batch) -> None:
         pred = module.model(batch)
-        loss, _ = module.loss_fn(pred, batch, Progress(epoch=0, step=0, max_epochs=10))
+        loss, _ = module.objective(pred, batch, Progress(epoch=0, step=0, max_epochs=10))
         opt.zero_grad(set_to_none=True)
         loss.backward()
         opt.step()

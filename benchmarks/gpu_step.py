@@ -57,13 +57,14 @@ def training_step(name: str, device: torch.device, batch_size: int, steps: int, 
                   bf16: bool = True, sizes: tuple[int, int, int] | None = None) -> dict:
     """Time `steps` training steps of model config `name` (after `warmup` steps) on `device`."""
     from unitraj_awta.data.batch import random_batch
-    from unitraj_awta.losses import MultiHypothesisLoss, Progress
+    from unitraj_awta.losses import AnnealedWTA, MultiHypothesisLoss, Progress
+    from unitraj_awta.module import loss_inputs
 
     model = build_model(name).to(device).train()
     N, M, P = sizes or SIZES[name]
     batch = random_batch(batch_size, N, M, P, past_len=DATA["past_len"], future_len=DATA["future_len"],
                          seed=0).to(device)
-    loss_fn = MultiHypothesisLoss("awta")
+    loss_fn = MultiHypothesisLoss(AnnealedWTA())
     opt = torch.optim.AdamW(model.parameters(), lr=1e-4)
     progress = Progress(0, 0)
     if device.type == "cuda":
@@ -73,7 +74,7 @@ def training_step(name: str, device: torch.device, batch_size: int, steps: int, 
         ctx = torch.autocast(device.type, dtype=torch.bfloat16) if bf16 else contextlib.nullcontext()
         with ctx:
             pred = model(batch)
-            loss, _ = loss_fn(pred, batch, progress)
+            loss, _ = loss_fn(**loss_inputs(pred, batch), progress=progress)
         loss.backward()
         opt.step()
         opt.zero_grad(set_to_none=True)
@@ -102,8 +103,9 @@ def training_step(name: str, device: torch.device, batch_size: int, steps: int, 
 def objective(device: torch.device, cases: list[str], modes: list[int], repeats: int) -> list[dict]:
     """`bench_losses`' cases on `device`: ours, the official aWTA and the official WTA path (wall ms,
     the device synchronised around each forward + backward)."""
-    from unitraj_awta.losses import MultiHypothesisLoss
+    from unitraj_awta.losses import AnnealedWTA, MultiHypothesisLoss
     from unitraj_awta.models.prediction import Prediction
+    from unitraj_awta.module import loss_inputs
 
     rows = []
     for case in cases:
@@ -125,11 +127,11 @@ def objective(device: torch.device, cases: list[str], modes: list[int], repeats:
             leaves = list(moved.values())
             batch = batch_cpu.to(device)
             mtr = case == "mtr"
-            ours = MultiHypothesisLoss(method="awta", T0=10.0, rho=0.834, vel_weight=0.5,
+            ours = MultiHypothesisLoss(AnnealedWTA(T0=10.0, rho=0.834), vel_weight=0.5,
                                        cls_reduction="sum" if mtr else "mean", dense_weight=1.0 if mtr else 0.0)
-            temperature = ours.schedule_values(bench_losses.PROGRESS, K)["temperature"]
+            temperature = ours.weighting.schedule_values(bench_losses.PROGRESS, K)["temperature"]
             official = bench_losses.official_mtr if mtr else bench_losses.official_wayformer
-            fns = {"ours": lambda: ours(pred, batch, bench_losses.PROGRESS)[0],  # noqa: B023
+            fns = {"ours": lambda: ours(**loss_inputs(pred, batch), progress=bench_losses.PROGRESS)[0],  # noqa: B023
                    "official_awta": lambda: official(pred, batch, temperature, awta=True),  # noqa: B023
                    "official_wta": lambda: official(pred, batch, temperature, awta=False)}  # noqa: B023
             times: dict[str, list[float]] = {k: [] for k in fns}

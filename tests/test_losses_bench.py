@@ -6,7 +6,8 @@ import json
 import torch
 
 from benchmarks import bench_losses, gpu_step
-from unitraj_awta.losses import MultiHypothesisLoss
+from unitraj_awta.losses import AnnealedWTA, MultiHypothesisLoss
+from unitraj_awta.module import loss_inputs
 
 
 def _grads(loss, leaves):
@@ -17,11 +18,11 @@ def test_official_structures_equal_ours():
     for case, K in (("wayformer", 6), ("mtr", 6)):
         pred, batch, leaves = bench_losses.make_inputs(case, K)
         mtr = case == "mtr"
-        ours = MultiHypothesisLoss(method="awta", vel_weight=0.5, cls_reduction="sum" if mtr else "mean",
+        ours = MultiHypothesisLoss(AnnealedWTA(), vel_weight=0.5, cls_reduction="sum" if mtr else "mean",
                                    dense_weight=1.0 if mtr else 0.0)
-        temperature = ours.schedule_values(bench_losses.PROGRESS, K)["temperature"]
+        temperature = ours.weighting.schedule_values(bench_losses.PROGRESS, K)["temperature"]
         official = bench_losses.official_mtr if mtr else bench_losses.official_wayformer
-        a = ours(pred, batch, bench_losses.PROGRESS)[0]
+        a = ours(**loss_inputs(pred, batch), progress=bench_losses.PROGRESS)[0]
         b = official(pred, batch, temperature, awta=True)
         assert bench_losses.rel(a.detach(), b.detach()) < 1e-6
         for ga, gb in zip(_grads(a, leaves), _grads(b, leaves)):

@@ -4,14 +4,27 @@ import math
 
 import pytest
 import torch
-from hydra.utils import instantiate
-from omegaconf import OmegaConf
 
 from unitraj_awta.data.batch import random_batch
-from unitraj_awta.losses import MultiHypothesisLoss, Progress, hypothesis_weights, schedules
+from unitraj_awta.losses import (
+    WTA,
+    AnnealedWTA,
+    DivideAndConquerWTA,
+    EvolvingWTA,
+    MultiHypothesisLoss,
+    Progress,
+    RelaxedWTA,
+)
 from unitraj_awta.models.prediction import Prediction
+from unitraj_awta.module import loss_inputs
 
 PROG = Progress(epoch=4, step=1000, max_epochs=30)
+METHOD = {"wta": WTA, "rwta": RelaxedWTA, "ewta": EvolvingWTA, "dac": DivideAndConquerWTA, "awta": AnnealedWTA}
+
+
+def loss_of(fn, pred, batch, progress=None):
+    """`fn` on a Prediction and a Batch, through the training module's adapter (plain tensors)."""
+    return fn(**loss_inputs(pred, batch), progress=progress)
 
 
 # ---------------------------------------------------------------- reference: one mode at a time
@@ -43,11 +56,12 @@ def ref_loss(pred, batch, method, sched, *, use_last=True, rw=1.0, vw=0.5, cw=1.
             e = torch.sqrt((tr[:, k, :, 0].detach() - y[..., 0]) ** 2 + (tr[:, k, :, 1].detach() - y[..., 1]) ** 2)
             cols.append((e * m).sum(-1) / m.sum(-1).clamp(min=1))
         d = torch.stack(cols, 1)
-        if method == "awta":  # written out, not through hypothesis_weights
+        if method == "awta":  # written out, not through the method's weights
             w = torch.exp(-(d - d.min(-1, keepdim=True).values) / sched["temperature"])
             q = w / w.sum(-1, keepdim=True)
         else:
-            q = hypothesis_weights(method, d, eps=eps, top_n=sched.get("top_n"), depth=sched.get("depth"))
+            weighting = RelaxedWTA(eps) if method == "rwta" else METHOD[method]()
+            q = weighting.weights(d, sched)
         return q, d.argmin(-1)
 
     total = 0.0
@@ -98,8 +112,8 @@ def assert_rel(a, b, tol=1e-6):
 
 
 def check_against_loop(pred, batch, loss_fn, method, **ref_kw):
-    loss, parts = loss_fn(pred, batch, PROG)
-    ref = ref_loss(pred, batch, method, loss_fn.schedule_values(PROG, pred.num_modes), **ref_kw)
+    loss, parts = loss_of(loss_fn, pred, batch, PROG)
+    ref = ref_loss(pred, batch, method, loss_fn.weighting.schedule_values(PROG, pred.num_modes), **ref_kw)
     assert torch.isfinite(loss)
     assert_rel(loss.detach(), ref.detach())
     for g, gr in zip(grads(loss, pred), grads(ref, pred)):
@@ -115,8 +129,8 @@ def test_awta_equals_per_mode_loop(K):
     batch = random_batch(batch_size=32, seed=1)
     batch.target_mask[3] = False  # one sample without a valid future, besides the random masked steps
     pred = make_pred(32, K, seed=K)
-    fn = MultiHypothesisLoss(method="awta", T0=10.0, rho=0.834)
-    assert 0 < fn.schedule_values(PROG, K)["temperature"] < 10
+    fn = MultiHypothesisLoss(AnnealedWTA(T0=10.0, rho=0.834))
+    assert 0 < fn.weighting.schedule_values(PROG, K)["temperature"] < 10
     check_against_loop(pred, batch, fn, "awta")
 
 
@@ -124,7 +138,8 @@ def test_awta_equals_per_mode_loop(K):
 def test_other_methods_equal_per_mode_loop(method):
     batch = random_batch(batch_size=16, seed=2)
     pred = make_pred(16, 6, seed=3)
-    fn = MultiHypothesisLoss(method=method, stage_epochs=2)  # epoch 4: EWTA n = 1, DAC depth 2
+    weighting = METHOD[method](stage_epochs=2) if method in ("ewta", "dac") else METHOD[method]()
+    fn = MultiHypothesisLoss(weighting)  # epoch 4: EWTA n = 1, DAC depth 2
     check_against_loop(pred, batch, fn, method)
 
 
@@ -133,7 +148,7 @@ def test_multilayer_mtr_style_equals_loop(use_last):
     batch = random_batch(batch_size=8, seed=4)
     batch.target_mask[1, 30:] = False
     pred = make_pred(8, 6, C=7, layers=3, seed=5)
-    fn = MultiHypothesisLoss(method="awta", T0=10.0, use_last=use_last, cls_reduction="sum", dense_weight=0.0)
+    fn = MultiHypothesisLoss(AnnealedWTA(T0=10.0), use_last=use_last, cls_reduction="sum", dense_weight=0.0)
     _, parts = check_against_loop(pred, batch, fn, "awta", use_last=use_last, cls_sum=True)
     assert "vel" in parts
 
@@ -141,8 +156,8 @@ def test_multilayer_mtr_style_equals_loop(use_last):
 def test_use_last_matters():
     batch = random_batch(batch_size=8, seed=4)
     pred = make_pred(8, 6, C=7, layers=3, seed=5)
-    a, _ = MultiHypothesisLoss(use_last=True)(pred, batch, PROG)
-    b, _ = MultiHypothesisLoss(use_last=False)(pred, batch, PROG)
+    a, _ = loss_of(MultiHypothesisLoss(AnnealedWTA(), use_last=True), pred, batch, PROG)
+    b, _ = loss_of(MultiHypothesisLoss(AnnealedWTA(), use_last=False), pred, batch, PROG)
     assert not torch.isclose(a, b)
 
 
@@ -150,28 +165,28 @@ def test_parts_add_up_to_loss():
     batch = random_batch(batch_size=8, seed=6)
     pred = make_pred(8, 6, C=7, layers=2, seed=7)
     pred.dense_future = torch.randn(8, 8, 60, 7)
-    fn = MultiHypothesisLoss(method="awta", reg_weight=0.7, vel_weight=0.3, cls_weight=2.0, dense_weight=0.5)
-    loss, p = fn(pred, batch, PROG)
+    fn = MultiHypothesisLoss(AnnealedWTA(), reg_weight=0.7, vel_weight=0.3, cls_weight=2.0, dense_weight=0.5)
+    loss, p = loss_of(fn, pred, batch, PROG)
     combo = 0.7 * p["reg"] + 0.3 * p["vel"] + 2.0 * p["cls"] + 0.5 * p["dense"]
     torch.testing.assert_close(loss.detach(), combo)
     assert p["loss"] == loss.detach()
-    assert p["temperature"] == pytest.approx(10 * 0.834**4)
+    assert p["schedule"] == {"temperature": pytest.approx(10 * 0.834**4)}
     assert p["winner_hist"].shape == (6,) and int(p["winner_hist"].sum()) == 8
     assert 1.0 <= float(p["effective_hypotheses"]) <= 6.0
 
 
 def test_velocity_only_with_seven_channels():
     batch = random_batch(batch_size=4, seed=8)
-    _, p5 = MultiHypothesisLoss()(make_pred(4, 6, C=5), batch, PROG)
-    _, p7 = MultiHypothesisLoss(vel_weight=0.0)(make_pred(4, 6, C=7), batch, PROG)
+    _, p5 = loss_of(MultiHypothesisLoss(AnnealedWTA()), make_pred(4, 6, C=5), batch, PROG)
+    _, p7 = loss_of(MultiHypothesisLoss(AnnealedWTA(), vel_weight=0.0), make_pred(4, 6, C=7), batch, PROG)
     assert "vel" not in p5 and "vel" not in p7 and "dense" not in p5
 
 
 def test_cls_reduction_sum_is_batch_times_mean():
     batch = random_batch(batch_size=8, seed=9)
     pred = make_pred(8, 6)
-    _, pm = MultiHypothesisLoss(cls_reduction="mean")(pred, batch, PROG)
-    _, ps = MultiHypothesisLoss(cls_reduction="sum")(pred, batch, PROG)
+    _, pm = loss_of(MultiHypothesisLoss(AnnealedWTA(), cls_reduction="mean"), pred, batch, PROG)
+    _, ps = loss_of(MultiHypothesisLoss(AnnealedWTA(), cls_reduction="sum"), pred, batch, PROG)
     torch.testing.assert_close(ps["cls"], 8 * pm["cls"])
 
 
@@ -181,7 +196,7 @@ def test_cls_reduction_sum_is_batch_times_mean():
 def test_wta_non_winners_get_zero_gradient():
     batch = random_batch(batch_size=16, seed=10)
     pred = make_pred(16, 6, seed=11)
-    loss, _ = MultiHypothesisLoss(method="wta")(pred, batch, None)
+    loss, _ = loss_of(MultiHypothesisLoss(WTA()), pred, batch, None)
     (g,) = torch.autograd.grad(loss, [pred.trajs])
     d = torch.linalg.vector_norm(pred.trajs[..., :2].detach() - batch.target[:, None, :, :2], dim=-1)
     m = batch.target_mask[:, None].float()
@@ -196,14 +211,14 @@ def test_no_gradient_through_q():
     # with q not detached, the awta gradient would include d q / d mu; compare with q held constant
     batch = random_batch(batch_size=8, seed=12)
     pred = make_pred(8, 6, seed=13)
-    fn = MultiHypothesisLoss(method="awta", T0=3.0, cls_weight=0.0, regression="l2")
-    loss, _ = fn(pred, batch, PROG)
+    fn = MultiHypothesisLoss(AnnealedWTA(T0=3.0), cls_weight=0.0, regression="l2")
+    loss, _ = loss_of(fn, pred, batch, PROG)
     (g,) = torch.autograd.grad(loss, [pred.trajs])
     mu = pred.trajs[..., :2]
     err = torch.sqrt(((mu - batch.target[:, None, :, :2]) ** 2).sum(-1))
     m = batch.target_mask[:, None].float()
     ade = (err * m).sum(-1) / m.sum(-1)
-    T = fn.schedule_values(PROG, 6)["temperature"]
+    T = fn.weighting.schedule_values(PROG, 6)["temperature"]
     q = torch.softmax(-ade / T, -1)
     with_q_grad = ((q * (err * m).sum(-1)).sum(-1)).mean()
     detached = ((q.detach() * (err * m).sum(-1)).sum(-1)).mean()
@@ -217,9 +232,9 @@ def test_awta_at_tiny_t_equals_wta_exactly():
     batch = random_batch(batch_size=16, seed=14)
     pred = make_pred(16, 6, C=7, layers=2, seed=15)
     late = Progress(epoch=500, step=0)  # T hits the 1e-8 floor
-    a, pa = MultiHypothesisLoss(method="awta")(pred, batch, late)
-    w, pw = MultiHypothesisLoss(method="wta")(pred, batch, late)
-    assert pa["temperature"] == 1e-8
+    a, pa = loss_of(MultiHypothesisLoss(AnnealedWTA()), pred, batch, late)
+    w, pw = loss_of(MultiHypothesisLoss(WTA()), pred, batch, late)
+    assert pa["schedule"]["temperature"] == 1e-8
     assert torch.equal(a, w)
     for ga, gw in zip(grads(a, pred), grads(w, pred)):
         assert torch.equal(ga, gw)
@@ -241,8 +256,8 @@ def test_fde_uses_last_valid_step():
     trajs[0, 1, :5, 0] = 3.0          # mode 1: 3 m off except at the last valid step (ADE 2.4, FDE 0)
     trajs[0, 1, 6:, 0] = 100.0        # far off only where invalid
     pred = Prediction(trajs=trajs, logits=torch.zeros(B, 2))
-    _, pa = MultiHypothesisLoss(method="wta", assign="ade")(pred, batch)
-    _, pf = MultiHypothesisLoss(method="wta", assign="fde")(pred, batch)
+    _, pa = loss_of(MultiHypothesisLoss(WTA(), assign="ade"), pred, batch)
+    _, pf = loss_of(MultiHypothesisLoss(WTA(), assign="fde"), pred, batch)
     assert pa["winner_hist"].tolist() == [1, 0] and pf["winner_hist"].tolist() == [0, 1]
 
 
@@ -254,16 +269,16 @@ def test_anchor_assignment_vanilla_mtr():
     anchors = torch.tensor([[0.0, 9.0], [11.0, 0.0], [-10.0, 0.0], [50.0, 50.0]])  # [K, 2]
     logits = torch.zeros(3, 4, requires_grad=True)
     pred = Prediction(trajs=torch.randn(3, 4, 10, 5), logits=logits, anchors=anchors)
-    loss, p = MultiHypothesisLoss(method="wta", assign="anchor", reg_weight=0.0)(pred, batch)
+    loss, p = loss_of(MultiHypothesisLoss(WTA(), assign="anchor", reg_weight=0.0), pred, batch)
     assert p["winner_hist"].tolist() == [1, 1, 1, 0]
     (g,) = torch.autograd.grad(loss, [logits])
     # CE gradient is (softmax - onehot) / B: negative only on the positive index j* = [1, 0, 2]
     assert [int(i) for i in g.argmin(-1)] == [1, 0, 2]
     per_b = Prediction(trajs=pred.trajs, logits=logits, anchors=anchors.expand(3, 4, 2))  # [B, K, 2] too
-    torch.testing.assert_close(MultiHypothesisLoss(method="wta", assign="anchor")(per_b, batch)[0],
-                               MultiHypothesisLoss(method="wta", assign="anchor")(pred, batch)[0])
+    anchor = MultiHypothesisLoss(WTA(), assign="anchor")
+    torch.testing.assert_close(loss_of(anchor, per_b, batch)[0], loss_of(anchor, pred, batch)[0])
     with pytest.raises(ValueError, match="anchors"):
-        MultiHypothesisLoss(method="wta", assign="anchor")(make_pred(3, 4, T=10), batch)
+        loss_of(anchor, make_pred(3, 4, T=10), batch)
 
 
 def test_effective_hypotheses_hand_case():
@@ -274,7 +289,7 @@ def test_effective_hypotheses_hand_case():
     trajs = torch.ones(B, 3, T, 5) * 5
     trajs[:2, 0, :, :2] = 0.0  # samples 0, 1 won by mode 0, samples 2, 3 by mode 2
     trajs[2:, 2, :, :2] = 0.0
-    _, p = MultiHypothesisLoss(method="wta")(Prediction(trajs=trajs, logits=torch.zeros(B, 3)), batch)
+    _, p = loss_of(MultiHypothesisLoss(WTA()), Prediction(trajs=trajs, logits=torch.zeros(B, 3)), batch)
     assert p["winner_hist"].tolist() == [2, 0, 2]
     assert float(p["effective_hypotheses"]) == pytest.approx(2.0)
 
@@ -289,8 +304,8 @@ def test_all_invalid_sample_contributes_zero(method, assign):
     batch.target_mask[2] = False
     batch.target[2] = 0.0
     pred = make_pred(6, 6, C=7, layers=2, seed=20)
-    fn = MultiHypothesisLoss(method=method, assign=assign)
-    loss, _ = fn(pred, batch, PROG)
+    fn = MultiHypothesisLoss(METHOD[method](), assign=assign)
+    loss, _ = loss_of(fn, pred, batch, PROG)
     assert torch.isfinite(loss)
     gs = grads(loss, pred)
     assert all(torch.isfinite(g).all() and (g[2] == 0).all() for g in gs)
@@ -302,7 +317,7 @@ def test_all_invalid_sample_contributes_zero(method, assign):
     sub_pred = Prediction(trajs=pred.trajs[keep], logits=pred.logits[keep],
                           layer_trajs=[t[keep] for t in pred.layer_trajs],
                           layer_logits=[lg[keep] for lg in pred.layer_logits])
-    torch.testing.assert_close(loss, fn(sub_pred, sub, PROG)[0])
+    torch.testing.assert_close(loss, loss_of(fn, sub_pred, sub, PROG)[0])
 
 
 def test_fully_invalid_batch_gives_zero_finite_loss():
@@ -310,7 +325,7 @@ def test_fully_invalid_batch_gives_zero_finite_loss():
     batch.target_mask[:] = False
     batch.target.zero_()
     pred = make_pred(4, 6, seed=22)
-    loss, p = MultiHypothesisLoss(method="awta")(pred, batch, PROG)
+    loss, p = loss_of(MultiHypothesisLoss(AnnealedWTA()), pred, batch, PROG)
     assert loss.item() == 0.0
     assert all((g == 0).all() for g in grads(loss, pred))
     assert int(p["winner_hist"].sum()) == 0 and float(p["effective_hypotheses"]) == 0.0
@@ -327,7 +342,7 @@ def test_dense_future_term():
     df = torch.randn(B, N, T, 7, requires_grad=True)
     pred = make_pred(B, 6, T=T, C=7)
     pred.dense_future = df
-    _, with_dense = MultiHypothesisLoss()(pred, batch, PROG)
+    _, with_dense = loss_of(MultiHypothesisLoss(AnnealedWTA()), pred, batch, PROG)
     expect = []
     for b in range(B):
         vals = []
@@ -350,45 +365,26 @@ def test_schedule_needs_progress_and_stage_length():
     batch = random_batch(batch_size=2, seed=24)
     pred = make_pred(2, 6)
     with pytest.raises(ValueError, match="Progress"):
-        MultiHypothesisLoss(method="awta")(pred, batch)
+        loss_of(MultiHypothesisLoss(AnnealedWTA()), pred, batch)
     with pytest.raises(ValueError, match="max_epochs"):
-        MultiHypothesisLoss(method="ewta")(pred, batch, Progress(0, 0))
-    loss, p = MultiHypothesisLoss(method="dac")(pred, batch, Progress(epoch=10, step=0, max_epochs=20))
-    assert p["depth"] == 2 and math.isfinite(loss.item())
+        loss_of(MultiHypothesisLoss(EvolvingWTA()), pred, batch, Progress(0, 0))
+    loss, p = loss_of(MultiHypothesisLoss(DivideAndConquerWTA()), pred, batch, Progress(epoch=10, step=0, max_epochs=20))
+    assert p["schedule"]["depth"] == 2 and math.isfinite(loss.item())
     with pytest.raises(ValueError):
-        MultiHypothesisLoss(method="awta", T0=0.0)
+        AnnealedWTA(T0=0.0)
     with pytest.raises(ValueError):
-        MultiHypothesisLoss(assign="mid")
+        MultiHypothesisLoss(WTA(), assign="mid")
     bad = Prediction(trajs=pred.trajs, logits=pred.logits, layer_trajs=[pred.trajs] * 2, layer_logits=[pred.logits])
     with pytest.raises(ValueError, match="layers"):
-        MultiHypothesisLoss(method="wta")(bad, batch)
-
-
-@pytest.mark.parametrize("name", ["wta", "awta", "rwta", "ewta", "dac"])
-def test_configs_instantiate_with_spec_defaults(name):
-    from unitraj_awta.auto_temperature import AutoTemperature
-
-    # as ForecastModule builds it: the T0=auto / cool_by keys are the module's, not the loss's
-    cfg, auto = AutoTemperature.split_config(OmegaConf.to_container(OmegaConf.load(f"conf/loss/{name}.yaml")))
-    fn = instantiate(cfg)
-    assert isinstance(fn, MultiHypothesisLoss) and fn.method == name and auto is None
-    assert (fn.assign, fn.use_last, fn.regression, fn.cls_reduction) == ("ade", True, "nll", "mean")
-    assert (fn.reg_weight, fn.vel_weight, fn.cls_weight) == (1.0, 0.5, 1.0)
-    if name == "awta":
-        assert (fn.T0, fn.rho, fn.schedule, fn.schedule_unit, fn.T_min) == (10.0, 0.834, "exp", "epoch", 1e-8)
-        assert schedules.temperature(Progress(1, 0), T0=fn.T0, rho=fn.rho) == pytest.approx(8.34)
-    if name == "rwta":
-        assert fn.eps == 0.05
-    if name in ("ewta", "dac"):
-        assert fn.stage_epochs is None
+        loss_of(MultiHypothesisLoss(WTA()), bad, batch)
 
 
 def test_no_schedule_state_resume_is_exact():
-    fn = MultiHypothesisLoss(method="awta", T0=10.0, rho=0.834)
+    fn = MultiHypothesisLoss(AnnealedWTA(T0=10.0, rho=0.834))
     assert len(fn.state_dict()) == 0 and not list(fn.parameters())
     batch = random_batch(batch_size=2, seed=25)
     for e in range(5):  # "training" does not advance anything inside the loss
-        fn(make_pred(2, 6, seed=e), batch, Progress(epoch=e, step=10 * e))
-    fresh = MultiHypothesisLoss(method="awta", T0=10.0, rho=0.834)
+        loss_of(fn, make_pred(2, 6, seed=e), batch, Progress(epoch=e, step=10 * e))
+    fresh = MultiHypothesisLoss(AnnealedWTA(T0=10.0, rho=0.834))
     p = Progress(epoch=3, step=30)
-    assert fn.schedule_values(p, 6) == fresh.schedule_values(p, 6) == {"temperature": 10.0 * 0.834**3}
+    assert fn.weighting.schedule_values(p, 6) == fresh.weighting.schedule_values(p, 6) == {"temperature": 10.0 * 0.834**3}

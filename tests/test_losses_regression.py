@@ -124,7 +124,7 @@ def test_nll_only_on_seven_channels_and_non_contiguous_input():
 
 
 def test_native_kernel_matches_block_kernel_and_backward_twice(monkeypatch):
-    from unitraj_awta.losses import native, regression
+    from unitraj_awta.losses import gaussian_kernels, native, regression
 
     if native.library(torch.float32) is None:
         pytest.skip("no C compiler: the PyTorch implementation is the one in use")
@@ -137,9 +137,9 @@ def test_native_kernel_matches_block_kernel_and_backward_twice(monkeypatch):
         outs = {}
         for name in ("native", "block"):
             if name == "native":
-                nll, v, d = (x if x.dim() == 0 else x[0] for x in regression._NativeGaussianTerms.apply(y, m, vel, True, p))
+                nll, v, d = (x if x.dim() == 0 else x[0] for x in gaussian_kernels.NativeGaussianTerms.apply(y, m, vel, True, p))
             else:
-                nll, v, d = regression._FusedGaussianTerms.apply(p, y, m, vel, True)
+                nll, v, d = gaussian_kernels.FusedGaussianTerms.apply(p, y, m, vel, True)
             loss = (nll * w1).sum() + ((v * w2).sum() if vel else 0)
             (gp,) = torch.autograd.grad(loss, p)
             outs[name] = (nll, v, d, gp)

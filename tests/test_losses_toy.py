@@ -4,7 +4,7 @@ import pytest
 import torch
 from torch import nn
 
-from unitraj_awta.losses import hypothesis_weights, schedules
+from unitraj_awta.losses import WTA, AnnealedWTA, schedules
 
 CENTERS = torch.tensor([[-1.0, 1.0], [0.0, -1.0], [1.0, 1.0]])
 NUM_HYP, EPOCHS = 49, 200
@@ -23,9 +23,9 @@ def run_toy(method: str, seed: int) -> tuple[float, int]:
         f = heads(trunk(x)).view(-1, NUM_HYP, 2)  # [N, K, 2]
         d = ((f - y[:, None]) ** 2).sum(-1)  # [N, K] squared L2
         if method == "awta":
-            q = hypothesis_weights("awta", d, temperature=schedules.exponential_temperature(epoch, 5.0, 0.95))
+            q = AnnealedWTA().weights(d, {"temperature": schedules.exponential_temperature(epoch, 5.0, 0.95)})
         else:
-            q = hypothesis_weights("wta", d)
+            q = WTA().weights(d)
         loss = (q * d).sum(-1).mean()
         opt.zero_grad()
         loss.backward()

@@ -4,8 +4,9 @@ import pytest
 import torch
 
 from unitraj_awta.data.batch import random_batch
-from unitraj_awta.losses.objective import MultiHypothesisLoss
+from unitraj_awta.losses import WTA, MultiHypothesisLoss
 from unitraj_awta.models.mlp_reference import MLPReference
+from unitraj_awta.module import loss_inputs
 
 
 def model(**kw) -> MLPReference:
@@ -43,11 +44,11 @@ def test_positions_are_scaled_to_metres():
 def test_fits_a_batch_with_wta():
     m = model(num_polylines=16)
     batch = random_batch(batch_size=8, seed=1)
-    loss_fn = MultiHypothesisLoss("wta", regression="l2")
+    loss_fn = MultiHypothesisLoss(WTA(), regression="l2")
     opt = torch.optim.Adam(m.parameters(), lr=3e-3)
     first = None
     for _ in range(150):
-        loss, parts = loss_fn(m(batch), batch)
+        loss, parts = loss_fn(**loss_inputs(m(batch), batch))
         first = float(parts["reg"]) if first is None else first
         opt.zero_grad()
         loss.backward()

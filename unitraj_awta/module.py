@@ -1,9 +1,11 @@
 """`ForecastModule`: the LightningModule that trains a forecasting model with a WTA-family objective.
 
 It owns no data and no loop: Lightning runs the loop, DDP, precision and checkpointing; the model
-(`cfg.model`), the objective (`cfg.loss`) and the optimizer / schedule (`cfg.optim`) are
-`_target_`-instantiated from the composed config. The loss schedules (temperature, EWTA's n, DAC's
-depth) are computed from the trainer's progress at every step, so a resumed run is exact.
+(`cfg.model`), the objective (`cfg.loss`, with its WTA-family method under ``loss.weighting``) and the
+optimizer / schedule (`cfg.optim`) are `_target_`-instantiated from the composed config. The objective takes
+plain tensors; `loss_inputs` adapts a `Batch` and a `Prediction` to them. The method's schedule values
+(temperature, EWTA's n, DAC's depth, ...) are computed from the trainer's progress at every step, so a
+resumed run is exact; the method reports them and this module logs whatever it reports.
 """
 
 from __future__ import annotations
@@ -27,18 +29,35 @@ from omegaconf import DictConfig, OmegaConf
 from torch.utils.data import DistributedSampler, RandomSampler
 from torchmetrics import MeanMetric, Metric
 
-from unitraj_awta.auto_temperature import AutoTemperature
 from unitraj_awta.checkpoints import verify_checkpoint
 from unitraj_awta.config_checks import check_module_config
 from unitraj_awta.data.batch import Batch
-from unitraj_awta.losses.objective import effective_hypotheses
+from unitraj_awta.losses.hydra_config import build_objective
+from unitraj_awta.losses.objective import assignment_distance, effective_hypotheses
 from unitraj_awta.losses.schedules import Progress
 from unitraj_awta.metrics import ForecastEvaluator
+from unitraj_awta.models.prediction import Prediction
 
 Tensor = torch.Tensor
 
-SCHEDULE_KEYS = ("temperature", "top_n", "depth")
 LOSS_PART_KEYS = ("reg", "cls", "vel", "dense")
+#: checkpoint key of the loss method's measured state (aWTA's T0=auto); older checkpoints: "auto_temperature"
+WEIGHTING_STATE_KEY = "loss_weighting"
+
+
+def loss_inputs(pred: Prediction, batch: Batch) -> dict[str, Any]:
+    """The `MultiHypothesisLoss` arguments of a prediction on a batch, as plain tensors.
+
+    ``trajs`` / ``logits``: one [B, K, T, C] / [B, K] per decoder layer (the last = the final prediction);
+    ``target`` [B, T, 4], ``target_mask`` [B, T], ``target_final_idx`` [B]; ``anchors`` [K, 2] or
+    [B, K, 2] or None; ``dense_future`` [B, N, T, C] or None with ``agent_future`` [B, N, T, 4] and
+    ``agent_future_mask`` [B, N, T].
+    """
+    return {"trajs": list(pred.layer_trajs) if pred.layer_trajs else [pred.trajs],
+            "logits": list(pred.layer_logits) if pred.layer_logits else [pred.logits],
+            "target": batch.target, "target_mask": batch.target_mask, "target_final_idx": batch.target_final_idx,
+            "anchors": pred.anchors, "dense_future": pred.dense_future, "agent_future": batch.agent_future,
+            "agent_future_mask": batch.agent_future_mask}
 
 
 def _plain(cfg: Any) -> Any:
@@ -84,7 +103,7 @@ class ForecastModule(L.LightningModule):
 
     Args:
         model: config of the model (``_target_`` ...); forward(Batch) -> Prediction, select_modes(pred, k).
-        loss: config of a `MultiHypothesisLoss`; called as ``loss(pred, batch, progress)``.
+        loss: config of a `MultiHypothesisLoss` (conf/loss: its settings, ``method`` and ``weighting``).
         optim: ``{optimizer: {_target_...}, scheduler: {_target_...} | None, interval: epoch|step,
             gradient_clip_val}``; the optimizer gets ``params=``, the scheduler ``optimizer=``.
         num_modes: hypotheses kept by ``model.select_modes`` for the metrics (6).
@@ -105,9 +124,8 @@ class ForecastModule(L.LightningModule):
                                    "miss_threshold": miss_threshold, "breakdowns": breakdowns, "seed": seed,
                                    "data": data})
         self.model = instantiate(model)
-        # loss.T0=auto / loss.cool_by: the measured T0 is state of this module (in its checkpoints)
-        loss_cfg, self.auto_temperature = AutoTemperature.split_config(loss)
-        self.loss_fn = instantiate(loss_cfg)
+        # the method's measured state (aWTA's loss.T0=auto / cool_by) goes into this module's checkpoints
+        self.loss_fn = build_objective(loss)
         self.evaluator = ForecastEvaluator(num_modes, miss_threshold, breakdowns)
         self.val_loss = MeanMetric()
         self.train_loss = MeanMetric()
@@ -162,45 +180,50 @@ class ForecastModule(L.LightningModule):
     def on_train_batch_start(self, batch: Batch, batch_idx: int) -> None:
         seed_all(derived_seed(self.hparams.seed, self.global_rank, self.current_epoch, batch_idx))
 
-    # ---------------------------------------------------------------- loss.T0=auto / loss.cool_by
-    def on_train_start(self) -> None:
-        if self.auto_temperature is not None:
-            steps = self.trainer.estimated_stepping_batches
-            max_steps = int(steps) if isinstance(steps, (int, float)) and math.isfinite(steps) else None
-            self.auto_temperature.start(self.loss_fn, dataclasses.replace(self.progress(), max_steps=max_steps))
+    # ---------------------------------------------------------------- the objective on Batch / Prediction
+    def objective(self, pred: Prediction, batch: Batch, progress: Progress | None) -> tuple[Tensor, dict[str, Any]]:
+        """``loss_fn`` on `pred` against `batch` at `progress`: (scalar loss, parts)."""
+        return self.loss_fn(**loss_inputs(pred, batch), progress=progress)
 
-    def _observe_temperature(self, pred, batch: Batch) -> None:
-        """The first training batches measure T0 (loss.T0=auto); logs T0 / rho while they do."""
-        auto = self.auto_temperature
-        if auto is None:
+    # ---------------------------------------------------------------- values the method measures (T0=auto)
+    def on_train_start(self) -> None:
+        steps = self.trainer.estimated_stepping_batches
+        max_steps = int(steps) if isinstance(steps, (int, float)) and math.isfinite(steps) else None
+        self.loss_fn.weighting.start(dataclasses.replace(self.progress(), max_steps=max_steps))
+
+    def _observe(self, pred: Prediction, batch: Batch) -> None:
+        """Hands the batch's hypothesis ADE to a method that measures it (aWTA's T0=auto), before the loss."""
+        weighting = self.loss_fn.weighting
+        if not weighting.observing:
             return
-        ade = auto.observe(pred.trajs, batch, self.loss_fn,
-                           lambda t: self.trainer.strategy.reduce(t, reduce_op="sum"))
-        if ade is not None:
-            self.log("train/hypothesis_ade", ade, on_step=True, on_epoch=False, batch_size=batch.batch_size)
-        self._schedule.update(T0=self.loss_fn.T0, rho=self.loss_fn.rho)
+        ade = assignment_distance("ade", pred.trajs.detach().float(), batch.target, batch.target_mask)  # [B, K]
+        logged = weighting.observe(ade, batch.target_mask.bool().any(-1),
+                                   lambda t: self.trainer.strategy.reduce(t, reduce_op="sum"))
+        for key, value in logged.items():
+            self.log(f"train/{key}", value, on_step=True, on_epoch=False, batch_size=batch.batch_size)
 
     def on_save_checkpoint(self, checkpoint: dict[str, Any]) -> None:
-        if self.auto_temperature is not None:
-            checkpoint["auto_temperature"] = self.auto_temperature.state_dict()
+        state = self.loss_fn.weighting.state_dict()
+        if state:
+            checkpoint[WEIGHTING_STATE_KEY] = state
 
     def on_load_checkpoint(self, checkpoint: dict[str, Any]) -> None:
-        if self.auto_temperature is not None and "auto_temperature" in checkpoint:
-            self.auto_temperature.load_state_dict(checkpoint["auto_temperature"], self.loss_fn)
+        state = checkpoint.get(WEIGHTING_STATE_KEY, checkpoint.get("auto_temperature"))
+        if state is not None:
+            self.loss_fn.weighting.load_state_dict(state)
 
     def training_step(self, batch: Batch, batch_idx: int) -> Tensor:
         pred = self.model(batch)
-        self._observe_temperature(pred, batch)
-        loss, parts = self.loss_fn(pred, batch, self.progress(batch_idx))
+        self._observe(pred, batch)
+        loss, parts = self.objective(pred, batch, self.progress(batch_idx))
         B = batch.batch_size
         self.log("train/loss", loss.detach(), on_step=True, on_epoch=True, prog_bar=True, batch_size=B)
         for key in LOSS_PART_KEYS:
             if key in parts:
                 self.log(f"train/{key}", parts[key], on_step=True, on_epoch=True, batch_size=B)
-        for key in SCHEDULE_KEYS:
-            if key in parts:
-                self._schedule[key] = float(parts[key])
-                self.log(f"train/{key}", float(parts[key]), on_step=True, on_epoch=False, batch_size=B)
+        for key, value in parts["schedule"].items():  # whatever the method reports (temperature, top_n, ...)
+            self._schedule[key] = float(value)
+            self.log(f"train/{key}", float(value), on_step=True, on_epoch=False, batch_size=B)
         self.log("train/effective_hypotheses", parts["effective_hypotheses"], on_step=True, on_epoch=False,
                  batch_size=B)
         self._lr = self.current_lr()  # the lr of this step (epoch schedulers step before validation)
@@ -248,7 +271,7 @@ class ForecastModule(L.LightningModule):
         pred = self.model(batch)
         keep = self.kept_rows(batch_idx, batch.batch_size)
         if self.trainer.state.fn == TrainerFn.FITTING:
-            loss, _ = self.loss_fn(pred, batch, self.progress())
+            loss, _ = self.objective(pred, batch, self.progress())
             self.val_loss.update(loss.detach(), weight=keep.sum().to(loss.dtype))
         sel = self.model.select_modes(pred, k=self.hparams.num_modes)
         trajs = sel.trajs[..., 0:2].float()

@@ -5,7 +5,9 @@
         + dense_w * dense-future loss (MTR, when the model predicts it)
 
 q and k* come from a detached assignment cost D[b, k] (ADE or FDE over valid steps, or the anchor distance
-of vanilla MTR) through `hypothesis_weights`. Everything is batched over K and over b.
+of vanilla MTR) through the `Weighting` method (`unitraj_awta.losses.methods`). Everything is batched over
+K and over b. The objective sees plain tensors (predictions, targets, masks), never the model's or the
+data's containers: the training module adapts those (`unitraj_awta.module.loss_inputs`).
 """
 
 from __future__ import annotations
@@ -16,8 +18,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from unitraj_awta.data.batch import Batch
-from unitraj_awta.losses import schedules
+from unitraj_awta.losses.methods import Weighting, check_choice
 from unitraj_awta.losses.regression import (
     gaussian_nll,
     gaussian_terms,
@@ -27,8 +28,6 @@ from unitraj_awta.losses.regression import (
     velocity_l1,
 )
 from unitraj_awta.losses.schedules import Progress
-from unitraj_awta.losses.weighting import METHODS, hypothesis_weights
-from unitraj_awta.models.prediction import Prediction
 
 Tensor = torch.Tensor
 
@@ -37,38 +36,37 @@ REGRESSIONS = ("nll", "l2", "squared_l2")
 CLS_REDUCTIONS = ("mean", "sum")
 
 
-def _check(name: str, value: str, allowed: Sequence[str]) -> None:
-    if value not in allowed:
-        raise ValueError(f"{name}={value!r}; expected one of {tuple(allowed)}")
-
-
-def assignment_distance(assign: str, trajs: Tensor, batch: Batch, anchors: Tensor | None = None) -> Tensor:
+def assignment_distance(assign: str, trajs: Tensor, target: Tensor, target_mask: Tensor,
+                        target_final_idx: Tensor | None = None, anchors: Tensor | None = None) -> Tensor:
     """Detached assignment cost D of every hypothesis.
 
     Args:
-        assign: ``ade`` (mean L2 over valid steps), ``fde`` (L2 at ``target_final_idx``, the last valid
+        assign: ``ade`` (mean L2 over valid steps), ``fde`` (L2 at `target_final_idx`, the last valid
             step) or ``anchor`` (vanilla MTR: ``||g - a_k||`` with g the GT at the last valid step).
         trajs: [B, K, T, C] predictions (channels 0, 1 = positions).
-        batch: targets, ``target: [B, T, 4]``, ``target_mask: [B, T]``, ``target_final_idx: [B]``.
+        target: [B, T, >=2] ground truth (x, y, ...); target_mask: [B, T] valid steps.
+        target_final_idx: [B] the last valid step (``fde`` / ``anchor`` only).
         anchors: [K, 2] or [B, K, 2] intention-point endpoints (``assign="anchor"`` only).
 
     Returns:
         D: [B, K] in metres; 0 for samples without a valid step (the caller gives them zero weight).
     """
     with torch.no_grad():
-        target, mask = batch.target, batch.target_mask
+        mask = target_mask
         B, K, T = trajs.shape[:3]
         if assign == "ade":
             return mean_l2_distance(trajs[..., 0:2], target[:, None, :, 0:2], mask[:, None])
+        if target_final_idx is None:
+            raise ValueError(f"assign={assign!r} needs target_final_idx ([B], the last valid step)")
         rows = torch.arange(B, device=trajs.device)
-        last = batch.target_final_idx.long().clamp(0, T - 1)
+        last = target_final_idx.long().clamp(0, T - 1)
         goal = target[rows, last, 0:2]  # [B, 2]
         if assign == "fde":
             end = trajs[rows, :, last, 0:2].detach()  # [B, K, 2]
             dist = torch.linalg.vector_norm(end - goal[:, None], dim=-1)
         elif assign == "anchor":
             if anchors is None:
-                raise ValueError("assign='anchor' needs Prediction.anchors ([K, 2] or [B, K, 2])")
+                raise ValueError("assign='anchor' needs anchors ([K, 2] or [B, K, 2], the model's intention points)")
             a = anchors.detach().to(goal.dtype)
             a = a.expand(B, K, 2) if a.dim() == 2 else a
             if a.shape != (B, K, 2):
@@ -80,23 +78,16 @@ def assignment_distance(assign: str, trajs: Tensor, batch: Batch, anchors: Tenso
 
 
 class MultiHypothesisLoss(nn.Module):
-    """WTA / RWTA / EWTA / DAC / aWTA objective over a `Prediction`. Has no parameters and no state.
+    """WTA / RWTA / EWTA / DAC / aWTA objective over K hypotheses. Has no parameters and no tensor state.
 
-    The loss uses what the Prediction holds, never which model made it: velocity L1 when ``trajs`` has 7
-    channels (vx, vy at 5, 6) and ``vel_weight > 0``; per-layer terms averaged over ``layer_trajs`` /
-    ``layer_logits`` when present (then ``trajs``/``logits`` are taken to be their last entries); MTR's
-    dense-future term when ``dense_future`` is present and ``dense_weight != 0``.
+    The loss uses what it is given, never which model made it: velocity L1 when the trajectories have 7
+    channels (vx, vy at 5, 6) and ``vel_weight > 0``; per-layer terms averaged over the decoder layers when
+    several are given (the last is the final prediction); MTR's dense-future term when ``dense_future`` is
+    given and ``dense_weight != 0``.
 
     Args:
-        method: ``wta``, ``rwta``, ``ewta``, ``dac`` or ``awta``.
-        T0, rho, schedule, schedule_unit, T_min, linear_end: aWTA temperature ``max(T0 * rho**t, T_min)``
-            (``exp``) or ``max(T0 * (1 - t / linear_end), T_min)`` (``linear``), t in ``schedule_unit``
-            (``epoch`` = completed epochs as the official code, ``fractional_epoch``, ``step``).
-            T0 is in the units of the assignment distance (metres of ADE / FDE).
-        eps: RWTA's epsilon.
-        stage_epochs: EWTA / DAC stage length in ``schedule_unit``; None splits ``Progress.max_epochs``
-            evenly into the stages (EWTA: K, K//2, .., 1; DAC: depths 0 .. ceil(log2 K)).
-        assign: ``ade``, ``fde`` or ``anchor`` (vanilla MTR; use with ``method="wta"``).
+        weighting: the WTA-family method (`unitraj_awta.losses.methods`): its schedule and its weights q.
+        assign: ``ade``, ``fde`` or ``anchor`` (vanilla MTR; use with `WTA`).
         use_last: q and k* from the last decoder layer, reused for all layers (MTR_wo_anchor); False:
             each layer its own.
         regression: per-hypothesis loss weighted by q: ``nll`` (GMM NLL, docs/method.md §2), ``l2``, ``squared_l2``
@@ -108,51 +99,22 @@ class MultiHypothesisLoss(nn.Module):
     and the batch means are over the samples with a valid future (the same as ``mean_b`` when all are).
     """
 
-    def __init__(self, method: str = "awta", T0: float = 10.0, rho: float = 0.834, schedule: str = "exp",
-                 schedule_unit: str = "epoch", T_min: float = 1e-8, linear_end: float = 100.0,
-                 eps: float = 0.05, stage_epochs: float | None = None, assign: str = "ade",
-                 use_last: bool = True, regression: str = "nll", reg_weight: float = 1.0,
-                 vel_weight: float = 0.5, cls_weight: float = 1.0, cls_reduction: str = "mean",
-                 dense_weight: float = 1.0) -> None:
+    def __init__(self, weighting: Weighting, assign: str = "ade", use_last: bool = True, regression: str = "nll",
+                 reg_weight: float = 1.0, vel_weight: float = 0.5, cls_weight: float = 1.0,
+                 cls_reduction: str = "mean", dense_weight: float = 1.0) -> None:
         super().__init__()
-        _check("method", method, METHODS)
-        _check("schedule", schedule, schedules.SCHEDULES)
-        _check("schedule_unit", schedule_unit, schedules.UNITS)
-        _check("assign", assign, ASSIGNS)
-        _check("regression", regression, REGRESSIONS)
-        _check("cls_reduction", cls_reduction, CLS_REDUCTIONS)
-        if method == "awta":  # fail at construction, not at the first step
-            schedules.temperature(Progress(0, 0), T0=T0, rho=rho, schedule=schedule, T_min=T_min,
-                                  linear_end=linear_end)
-        self.method, self.T0, self.rho, self.schedule = method, float(T0), float(rho), schedule
-        self.schedule_unit, self.T_min, self.linear_end = schedule_unit, float(T_min), float(linear_end)
-        self.eps = float(eps)
-        self.stage_epochs = None if stage_epochs is None else float(stage_epochs)
+        if not isinstance(weighting, Weighting):
+            raise TypeError(f"weighting must be a unitraj_awta.losses.methods.Weighting, got {type(weighting).__name__}")
+        check_choice("assign", assign, ASSIGNS)
+        check_choice("regression", regression, REGRESSIONS)
+        check_choice("cls_reduction", cls_reduction, CLS_REDUCTIONS)
+        self.weighting = weighting
         self.assign, self.use_last, self.regression = assign, bool(use_last), regression
         self.reg_weight, self.vel_weight = float(reg_weight), float(vel_weight)
         self.cls_weight, self.cls_reduction, self.dense_weight = float(cls_weight), cls_reduction, float(dense_weight)
 
     def extra_repr(self) -> str:
-        sched = {"awta": f", T0={self.T0}, rho={self.rho}, schedule={self.schedule}/{self.schedule_unit}",
-                 "rwta": f", eps={self.eps}"}.get(self.method, "")
-        if self.method in ("ewta", "dac"):
-            sched = f", stage_epochs={self.stage_epochs}, unit={self.schedule_unit}"
-        return f"method={self.method}{sched}, assign={self.assign}, regression={self.regression}"
-
-    def schedule_values(self, progress: Progress | None, num_modes: int) -> dict[str, float | int]:
-        """The schedule values of this method at `progress`: ``temperature``, ``top_n`` or ``depth``."""
-        if self.method in ("wta", "rwta"):
-            return {}
-        if progress is None:
-            raise ValueError(f"method {self.method!r} has a schedule and needs a Progress")
-        unit = self.schedule_unit
-        if self.method == "awta":
-            return {"temperature": schedules.temperature(
-                progress, T0=self.T0, rho=self.rho, schedule=self.schedule, unit=unit, T_min=self.T_min,
-                linear_end=self.linear_end)}
-        if self.method == "ewta":
-            return {"top_n": schedules.ewta_top_n(progress, num_modes, stage_epochs=self.stage_epochs, unit=unit)}
-        return {"depth": schedules.dac_depth(progress, num_modes, stage_epochs=self.stage_epochs, unit=unit)}
+        return f"weighting={self.weighting!r}, assign={self.assign}, regression={self.regression}"
 
     def _terms(self, layers: list[Tensor], target: Tensor, mask: Tensor, velocity: bool,
                distance: bool) -> tuple[Tensor, Tensor | None, Tensor | None]:
@@ -166,31 +128,45 @@ class MultiHypothesisLoss(nn.Module):
         vel = torch.stack([velocity_l1(t[..., 5:7], target[..., 2:4], mask) for t in layers]) if velocity else None
         return reg, vel, None
 
-    def forward(self, pred: Prediction, batch: Batch,
-                progress: Progress | None = None) -> tuple[Tensor, dict[str, Tensor | float]]:
-        """Loss of `pred` against ``batch.target`` at training `progress` (needed by aWTA / EWTA / DAC).
+    def forward(self, trajs: Tensor | Sequence[Tensor], logits: Tensor | Sequence[Tensor], target: Tensor,
+                target_mask: Tensor, target_final_idx: Tensor | None = None, progress: Progress | None = None, *,
+                anchors: Tensor | None = None, dense_future: Tensor | None = None,
+                agent_future: Tensor | None = None, agent_future_mask: Tensor | None = None,
+                ) -> tuple[Tensor, dict]:
+        """Loss of the hypotheses against the ground truth at training `progress` (needed by a method with
+        a schedule: aWTA, EWTA, DAC).
+
+        Args:
+            trajs: [B, K, T, C] hypotheses (C >= 5: mu_x, mu_y, log_sigma_x, log_sigma_y, rho[, vx, vy]),
+                or one such tensor per decoder layer, the last being the final prediction.
+            logits: [B, K] scores, or one per decoder layer (as many as `trajs`).
+            target: [B, T, >=2] ground truth (x, y[, vx, vy]); target_mask: [B, T] valid steps.
+            target_final_idx: [B] last valid step (``assign=fde`` / ``anchor``).
+            anchors: [K, 2] or [B, K, 2] intention-point endpoints (``assign=anchor``).
+            dense_future: [B, N, T, C] MTR's dense-future prediction of all agents, with agent_future
+                [B, N, T, >=4] (x, y, vx, vy) and agent_future_mask [B, N, T].
 
         Returns:
             (scalar loss, parts) with parts ``loss``, ``reg``, ``cls``, ``vel`` / ``dense`` (when used),
-            ``temperature`` / ``top_n`` / ``depth`` (per method), ``effective_hypotheses``
-            (exp of the entropy of the winner histogram) and ``winner_hist`` ([K] winner counts).
-            ``reg``, ``cls``, ``vel``, ``dense`` are unweighted and averaged over layers, so
-            ``loss = reg_w*reg + vel_w*vel + cls_w*cls + dense_w*dense``.
+            ``schedule`` (the method's schedule values, e.g. ``{"temperature": 8.3}``),
+            ``effective_hypotheses`` (exp of the entropy of the winner histogram) and ``winner_hist``
+            ([K] winner counts). ``reg``, ``cls``, ``vel``, ``dense`` are unweighted and averaged over
+            layers, so ``loss = reg_w*reg + vel_w*vel + cls_w*cls + dense_w*dense``.
         """
-        layer_trajs = list(pred.layer_trajs) if pred.layer_trajs else [pred.trajs]
-        layer_logits = list(pred.layer_logits) if pred.layer_logits else [pred.logits]
+        layer_trajs = [trajs] if isinstance(trajs, Tensor) else list(trajs)
+        layer_logits = [logits] if isinstance(logits, Tensor) else list(logits)
         if len(layer_trajs) != len(layer_logits):
             raise ValueError(f"{len(layer_trajs)} layers of trajs but {len(layer_logits)} of logits")
         B, K, T, C = layer_trajs[-1].shape
-        sched = self.schedule_values(progress, K)
+        sched = self.weighting.schedule_values(progress, K)
 
-        target = batch.target.float()
-        tgt, tmask = target[:, None], batch.target_mask.bool()[:, None]  # [B, 1, T, 4], [B, 1, T]
+        target_f = target.float()
+        tgt, tmask = target_f[:, None], target_mask.bool()[:, None]  # [B, 1, T, 4], [B, 1, T]
         steps = tmask.sum(dim=-1)  # [B, 1] valid steps
         valid = steps[:, 0] > 0  # [B]: samples without a valid step get zero weight
-        n_valid = valid.sum().clamp_min(1).to(target.dtype)
-        count = steps.clamp_min(1).to(target.dtype)
-        use_vel = C >= 7 and self.vel_weight > 0 and target.shape[-1] >= 4
+        n_valid = valid.sum().clamp_min(1).to(target_f.dtype)
+        count = steps.clamp_min(1).to(target_f.dtype)
+        use_vel = C >= 7 and self.vel_weight > 0 and target_f.shape[-1] >= 4
 
         def valid_sum(x: Tensor) -> Tensor:  # [L, B] -> scalar sum over the layers and the valid samples
             return torch.where(valid, x, x.new_zeros(())).sum()
@@ -204,39 +180,41 @@ class MultiHypothesisLoss(nn.Module):
         if l2_sum is not None:  # ADE from the fused pass (same value as assignment_distance("ade"))
             dist = l2_sum[q_layers] / count
         else:
-            dist = torch.stack([assignment_distance(self.assign, trajs_l[i], batch, pred.anchors) for i in q_layers])
+            dist = torch.stack([assignment_distance(self.assign, trajs_l[i], target, target_mask, target_final_idx,
+                                                    anchors) for i in q_layers])
         n_q = len(q_layers)
-        q = hypothesis_weights(self.method, dist.reshape(n_q * B, K), temperature=sched.get("temperature"),
-                               eps=self.eps, top_n=sched.get("top_n"), depth=sched.get("depth")).view(n_q, B, K)
+        q = self.weighting.weights(dist.reshape(n_q * B, K), sched).view(n_q, B, K)
         winner = dist.argmin(dim=-1)  # [n_q, B] k*: ties to the first index
         last_winner = winner[-1]
         reg = valid_sum((q * reg_k).sum(dim=-1)) / n_valid
         vel = valid_sum((q * vel_k).sum(dim=-1)) / n_valid if vel_k is not None else reg.new_zeros(())
-        logits = torch.stack([lg.float() for lg in layer_logits])  # [L, B, K]
-        ce = F.cross_entropy(logits.reshape(n_layers * B, K), winner.expand(n_layers, B).reshape(-1),
+        stacked_logits = torch.stack([lg.float() for lg in layer_logits])  # [L, B, K]
+        ce = F.cross_entropy(stacked_logits.reshape(n_layers * B, K), winner.expand(n_layers, B).reshape(-1),
                              reduction="none").view(n_layers, B)
         cls = valid_sum(ce) / (n_valid if self.cls_reduction == "mean" else 1.0)
         reg, cls, vel = reg / n_layers, cls / n_layers, vel / n_layers
         loss = self.reg_weight * reg + self.cls_weight * cls
-        parts: dict[str, Tensor | float] = {"reg": reg.detach(), "cls": cls.detach()}
+        parts: dict = {"reg": reg.detach(), "cls": cls.detach()}
         if use_vel:
             loss = loss + self.vel_weight * vel
             parts["vel"] = vel.detach()
-        if pred.dense_future is not None and self.dense_weight != 0:
-            dense = dense_future_loss(pred.dense_future, batch)
+        if dense_future is not None and self.dense_weight != 0:
+            if agent_future is None or agent_future_mask is None:
+                raise ValueError("dense_future needs agent_future and agent_future_mask (or dense_weight=0)")
+            dense = dense_future_loss(dense_future, agent_future, agent_future_mask)
             loss = loss + self.dense_weight * dense
             parts["dense"] = dense.detach()
 
         # winners of the last layer over the valid samples (scatter, not boolean indexing: no device sync)
         hist = torch.zeros(K, dtype=torch.long, device=valid.device).scatter_add_(0, last_winner, valid.long())
-        parts.update(sched)
+        parts["schedule"] = sched
         parts["effective_hypotheses"] = effective_hypotheses(hist)
         parts["winner_hist"] = hist
         parts["loss"] = loss.detach()
         return loss, parts
 
 
-def dense_future_loss(dense_future: Tensor, batch: Batch) -> Tensor:
+def dense_future_loss(dense_future: Tensor, agent_future: Tensor, agent_future_mask: Tensor) -> Tensor:
     """MTR's single-mode dense-future loss over all agents (docs/method.md §2), unchanged by aWTA.
 
     Per agent: GMM NLL (+ velocity L1 when C >= 7, weight 1) summed over its valid future steps; averaged
@@ -244,15 +222,16 @@ def dense_future_loss(dense_future: Tensor, batch: Batch) -> Tensor:
 
     Args:
         dense_future: [B, N, T, C] with C = 5 or 7.
-        batch: ``agent_future: [B, N, T, 4]`` (x, y, vx, vy), ``agent_future_mask: [B, N, T]``.
+        agent_future: [B, N, T, 4] (x, y, vx, vy); agent_future_mask: [B, N, T].
 
     Returns:
         scalar.
     """
     df = dense_future.float()
-    fut, fmask = batch.agent_future.float(), batch.agent_future_mask.bool()
+    fut, fmask = agent_future.float(), agent_future_mask.bool()
     if df.shape[-1] >= 7 and fut.shape[-1] >= 4:
         nll, vel, _ = gaussian_terms(df, fut, fmask, velocity=True)
+        assert vel is not None  # velocity=True
         per_agent = nll + vel  # [B, N]
     else:
         per_agent = gaussian_nll(df, fut, fmask)

@@ -12,31 +12,38 @@ over the batches). While those batches train, T0 is the running mean of the batc
 T0 (given or measured): a run of any budget then ends cold at the same point of its training.
 
 The schedule stays a pure function (`unitraj_awta.losses.schedules`); this object only holds the
-measured state, which the LightningModule puts in its checkpoints, so a resumed run continues with the
-same T0 (and, mid-measurement, the same running sums).
+measured state, which `AnnealedWTA` (its owner) hands to the training module's checkpoints, so a resumed
+run continues with the same T0 (and, mid-measurement, the same running sums).
 """
 
 from __future__ import annotations
 
 import math
 from collections.abc import Callable, Mapping
-from typing import Any
+from typing import Protocol
 
 import torch
 
 from unitraj_awta.losses import schedules
-from unitraj_awta.losses.objective import assignment_distance
 
 Tensor = torch.Tensor
 
-#: loss config keys this object reads and the loss itself does not take
-KEYS = ("T0_auto_batches", "cool_by", "T_end")
-#: T0 the loss is built with before anything is measured (replaced at the first training batch)
+#: T0 the aWTA weighting holds before anything is measured (replaced at the first training batch)
 PLACEHOLDER_T0 = 1.0
 
 
+class Annealed(Protocol):
+    """What this object reads and sets on its `AnnealedWTA`."""
+
+    T0: float
+    rho: float
+    linear_end: float
+    schedule: str
+    schedule_unit: str
+
+
 class AutoTemperature:
-    """Measured T0 and the cool-by rate of an aWTA loss.
+    """Measured T0 and the cool-by rate of an aWTA weighting.
 
     Args:
         auto: measure T0 (``loss.T0=auto``).
@@ -60,27 +67,9 @@ class AutoTemperature:
         self.seen = 0  # batches measured
         self.length: float | None = None  # the run's length in the schedule's unit (set at train start)
 
-    @classmethod
-    def split_config(cls, loss: Mapping[str, Any]) -> tuple[dict[str, Any], AutoTemperature | None]:
-        """(the config the loss is built from, the AutoTemperature it needs or None).
-
-        Takes `KEYS` out of an aWTA loss config and replaces ``T0: auto`` by `PLACEHOLDER_T0`; other
-        methods must not set them (an error, not a silent no-op)."""
-        cfg = dict(loss)
-        extra = {k: cfg.pop(k) for k in KEYS if k in cfg}
-        auto = isinstance(cfg.get("T0"), str)
-        if auto and cfg["T0"] != "auto":
-            raise ValueError(f"loss.T0 must be a number (metres) or 'auto', got {cfg['T0']!r}")
-        if cfg.get("method") != "awta":
-            if auto or extra.get("cool_by") is not None:
-                raise ValueError(f"loss.T0=auto / loss.cool_by need loss.method=awta, got {cfg.get('method')!r}")
-            return cfg, None
-        if auto:
-            cfg["T0"] = PLACEHOLDER_T0
-        if not auto and extra.get("cool_by") is None:
-            return cfg, None
-        return cfg, cls(auto=auto, batches=extra.get("T0_auto_batches", 50), cool_by=extra.get("cool_by"),
-                        T_end=extra.get("T_end", 0.1))
+    def __repr__(self) -> str:
+        return (f"AutoTemperature(auto={self.auto}, batches={self.batches}, cool_by={self.cool_by}, "
+                f"T_end={self.T_end}, seen={self.seen})")
 
     @property
     def measuring(self) -> bool:
@@ -91,27 +80,28 @@ class AutoTemperature:
         """The measured T0 (the running mean while measuring); None before the first batch."""
         return self.ade_sum / self.seen if self.auto and self.seen else None
 
-    def start(self, loss_fn, progress: schedules.Progress) -> None:
-        """At the start (or resume) of training: the run's length, and the loss's schedule from it."""
+    def start(self, method: Annealed, progress: schedules.Progress) -> None:
+        """At the start (or resume) of training: the run's length, and the method's schedule from it."""
         if self.cool_by is not None:
-            self.length = schedules.run_length(progress, loss_fn.schedule_unit)
-        self.apply(loss_fn)
+            self.length = schedules.run_length(progress, method.schedule_unit)
+        self.apply(method)
 
-    def apply(self, loss_fn) -> None:
-        """Set the loss's T0 (measured) and rho / linear_end (cool_by)."""
+    def apply(self, method: Annealed) -> None:
+        """Set the method's T0 (measured) and rho / linear_end (cool_by)."""
         if self.T0 is not None:
-            loss_fn.T0 = self.T0
+            method.T0 = self.T0
         if self.cool_by is not None and self.length is not None:
-            for key, value in schedules.cool_by_schedule(loss_fn.T0, self.T_end, self.cool_by, self.length,
-                                                         loss_fn.schedule).items():
-                setattr(loss_fn, key, value)
+            for key, value in schedules.cool_by_schedule(method.T0, self.T_end, self.cool_by, self.length,
+                                                         method.schedule).items():
+                setattr(method, key, value)
 
-    def observe(self, trajs: Tensor, batch, loss_fn, reduce: Callable[[Tensor], Tensor] | None = None) -> float | None:
-        """Add one training batch to the measurement (no-op once done) and update the loss.
+    def observe(self, ade: Tensor, valid: Tensor, method: Annealed,
+                reduce: Callable[[Tensor], Tensor] | None = None) -> float | None:
+        """Add one training batch to the measurement (no-op once done) and update the method.
 
         Args:
-            trajs: [B, K, T, C] the hypotheses of the batch (channels 0, 1 = positions).
-            batch: its `Batch` (targets and masks).
+            ade: [B, K] the detached ADE of each hypothesis of the batch (metres).
+            valid: [B] bool, the samples with a valid future step (the others are not part of the mean).
             reduce: sums a tensor over the processes (DDP); None on one process.
 
         Returns:
@@ -119,8 +109,7 @@ class AutoTemperature:
         """
         if not self.measuring:
             return None
-        D = assignment_distance("ade", trajs.detach().float(), batch)  # [B, K]
-        valid = batch.target_mask.bool().any(-1)  # [B]
+        D = ade.detach()
         stats = torch.stack([torch.where(valid[:, None], D, D.new_zeros(())).sum(),
                              valid.sum().to(D.dtype) * D.shape[1]]).double()
         if reduce is not None:
@@ -136,13 +125,13 @@ class AutoTemperature:
                                      f"or set a numeric loss.T0")
         self.ade_sum += mean
         self.seen += 1
-        self.apply(loss_fn)
+        self.apply(method)
         return mean
 
     def state_dict(self) -> dict[str, float | int]:
         return {"ade_sum": self.ade_sum, "seen": self.seen}
 
-    def load_state_dict(self, state: Mapping[str, float | int], loss_fn=None) -> None:
+    def load_state_dict(self, state: Mapping[str, float | int], method: Annealed | None = None) -> None:
         self.ade_sum, self.seen = float(state["ade_sum"]), int(state["seen"])
-        if loss_fn is not None:
-            self.apply(loss_fn)
+        if method is not None:
+            self.apply(method)
