@@ -18,3 +18,4 @@ num_queries: 64            # UniTraj's num_queries_dec
 num_modes: 6               # the first num_modes queries are decoded
 dropout: 0.1               # on the attention weights (the official Perceiver's)
 query_init_scale: 0.1
+position_scale: 1.0       # metres per model unit: raw metres in and out, as the paper (models/units.py)

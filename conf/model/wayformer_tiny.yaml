@@ -16,3 +16,5 @@ num_queries: 16
 num_modes: 6
 dropout: 0.0
 query_init_scale: 0.1
+position_scale: 10.0      # metres per model unit (inputs / 10, output positions x 10; the paper's 1.0 learns too slowly
+                          # for a CPU run: docs/method.md §7.10)

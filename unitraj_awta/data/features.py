@@ -100,3 +100,12 @@ def map_features(points: np.ndarray, offsets: np.ndarray, types: np.ndarray,
     feats[seg, k] = per_point
     mask[seg, k] = True
     return feats, mask
+
+
+def agent_length_columns(past_len: int) -> list[int]:
+    """Agent feature columns measured in metres (or m/s, m/s^2): x, y, z, sizes, velocity, acceleration."""
+    return [*range(0, 6), *range(14 + past_len, 18 + past_len)]
+
+
+#: map feature columns measured in metres: the point and the previous point (directions are unit vectors)
+MAP_LENGTH_COLUMNS = [0, 1, 2, 6, 7, 8]

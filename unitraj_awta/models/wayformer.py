@@ -22,6 +22,10 @@ mu_x, mu_y, log sigma_x, log sigma_y, rho, raw as the official head; the loss cl
 Not the official code's: only the valid map points are embedded and attended to (the padded ones are
 masked out of the attention in the official network, so the outputs are the same up to float rounding;
 it saves the work on padding).
+
+`position_scale` (default 1 = the paper's raw metres) sets the length unit the network works in
+(`units.LengthUnit`): length-valued input features are divided by it and the output positions
+multiplied by it. The CPU-sized `model=wayformer_tiny` uses 10 m (docs/method.md §7.10).
 """
 
 from __future__ import annotations
@@ -36,6 +40,7 @@ from unitraj_awta.data.batch import Batch
 from unitraj_awta.models.perceiver import PerceiverDecoder, PerceiverEncoder
 from unitraj_awta.models.prediction import Prediction
 from unitraj_awta.models.selection import select_top
+from unitraj_awta.models.units import LengthUnit
 
 Tensor = torch.Tensor
 
@@ -75,12 +80,15 @@ class Wayformer(nn.Module):
         num_queries: decoder queries (num_queries_dec, 64); num_modes: the first ones decoded (6).
         dropout: on the attention weights (0.1).
         query_init_scale: std of the initial decoder queries (0.1).
+        position_scale: metres per model unit of the length-valued inputs and the output positions
+            (1.0 = raw metres, the paper's network).
     """
 
     def __init__(self, agent_feat_dim: int, map_feat_dim: int, past_len: int, future_len: int,
                  max_agents: int = 32, d_model: int = 256, num_heads: int = 4, widening: int = 4,
                  num_latents: int = 192, num_encoder_layers: int = 2, num_decoder_layers: int = 8,
-                 num_queries: int = 64, num_modes: int = 6, dropout: float = 0.1, query_init_scale: float = 0.1):
+                 num_queries: int = 64, num_modes: int = 6, dropout: float = 0.1, query_init_scale: float = 0.1,
+                 position_scale: float = 1.0):
         super().__init__()
         if num_modes > num_queries:
             raise ValueError(f"num_modes={num_modes} > num_queries={num_queries}")
@@ -98,6 +106,7 @@ class Wayformer(nn.Module):
         self.time_embed = nn.Parameter(torch.zeros(past_len, d))
         self.score_head = xavier_linear(d, 1)
         self.traj_head = xavier_linear(d, 5 * future_len)
+        self.unit = LengthUnit(position_scale, agent_feat_dim, map_feat_dim, past_len)  # no parameters
 
     @property
     def queries(self) -> nn.Parameter:
@@ -117,6 +126,7 @@ class Wayformer(nn.Module):
         if batch.map_feats.shape[-1] != self.map_feat_dim:
             raise ValueError(f"map_feats has {batch.map_feats.shape[-1]} features per point but the model was "
                              f"built for map_feat_dim={self.map_feat_dim}")
+        feats = self.unit.agents(feats)
         target = feats[:, :1] * mask[:, :1, :, None].to(feats.dtype)  # the copy's invalid frames are zero
         agents = torch.cat([target, feats], dim=1)  # [B, N + 1, Tp, Fa]
         agent_valid = torch.cat([torch.ones_like(mask[:, :1]), mask], dim=1)
@@ -124,6 +134,7 @@ class Wayformer(nn.Module):
                      + self.time_embed[None, :, :])
         Fm = batch.map_feats.shape[-1]
         points, point_valid = pack_valid(batch.map_feats.reshape(B, -1, Fm), batch.map_mask.reshape(B, -1))
+        points = self.unit.map(points)
         map_tok = F.selu(self.map_in(points))
         tokens = torch.cat([agent_tok.reshape(B, (N + 1) * Tp, -1), map_tok.to(agent_tok.dtype)], dim=1)
         return tokens, torch.cat([agent_valid.reshape(B, -1), point_valid], dim=1)
@@ -134,7 +145,7 @@ class Wayformer(nn.Module):
         latents = self.encoder(tokens, valid)
         out = self.decoder(latents)[:, :self.num_modes]
         B, K = out.shape[:2]
-        trajs = self.traj_head(out).view(B, K, self.future_len, 5)
+        trajs = self.unit.positions_to_metres(self.traj_head(out).view(B, K, self.future_len, 5))
         logits = self.score_head(out).squeeze(-1)
         return Prediction(trajs=trajs, logits=logits)
 
