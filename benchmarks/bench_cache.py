@@ -31,7 +31,8 @@ from data_prep.pipeline import run_pipeline
 from data_prep.presets import PRESETS
 from data_prep.synthetic import SyntheticSource
 from data_prep.womd import WomdSource
-from unitraj_awta.data.cache import CacheReader, read_column
+from unitraj_awta.data.cache import CacheReader
+from unitraj_awta.data.cache_columns import read_column
 from unitraj_awta.data.dataset import SampleDataset
 from unitraj_awta.data.samples import SampleConfig
 

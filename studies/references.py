@@ -29,7 +29,8 @@ import torch
 
 from data_prep.synthetic import DT, Futures, scene_futures
 from unitraj_awta.data.cache import CacheReader
-from unitraj_awta.metrics import final_valid_index, forecasting_metrics
+from unitraj_awta.geometry import last_valid_index, to_agent_frame
+from unitraj_awta.metrics import forecasting_metrics
 
 NUM_MODES = 6
 _SCENARIO = re.compile(r"^synthetic-(-?\d+)-(\d+)$")
@@ -44,13 +45,6 @@ def _futures(scenario_id: str) -> dict[str, Futures]:
     if m is None:
         raise ValueError(f"scenario {scenario_id!r} is not a synthetic scene (synthetic-<seed>-<index>)")
     return scene_futures(int(m.group(1)), int(m.group(2)))
-
-
-def to_agent_frame(xy: np.ndarray, origin: np.ndarray) -> np.ndarray:
-    """World points [..., 2] into the agent frame of `origin` (x, y, heading): the inverse of `to_world`."""
-    c, s = np.cos(origin[2]), np.sin(origin[2])
-    dx, dy = xy[..., 0] - origin[0], xy[..., 1] - origin[1]
-    return np.stack([c * dx + s * dy, -s * dx + c * dy], axis=-1)
 
 
 def sample_futures(scenario_id: str, track_id: str, origin: np.ndarray, future_len: int) -> tuple[np.ndarray, np.ndarray]:
@@ -85,7 +79,7 @@ def reference_forecasts(cache: str | Path, num_modes: int = NUM_MODES) -> dict[s
         s = reader[i]
         gt[i], valid[i] = s.target[:, 0:2], s.target_mask
         alts, prob = sample_futures(s.scenario_id, s.track_id, s.origin, T)
-        last = int(final_valid_index(torch.from_numpy(valid[i:i + 1]))[0])
+        last = int(last_valid_index(valid[i]))
         fde = np.linalg.norm(alts[:, last] - gt[i, last], axis=-1)
         best = np.argsort(fde, kind="stable")[:num_modes]
         best = np.resize(best, num_modes)  # a sample with fewer futures than modes repeats them

@@ -10,8 +10,9 @@ from data_prep.av2 import Av2Source
 from data_prep.pipeline import run_pipeline
 from data_prep.presets import PRESETS
 from data_prep.synthetic import SyntheticSource
-from unitraj_awta.data import cache
-from unitraj_awta.data.cache import CacheError, CacheReader, read_column, rewrite_column
+from unitraj_awta.data import cache, cache_columns
+from unitraj_awta.data.cache import CacheError, CacheReader
+from unitraj_awta.data.cache_columns import read_column, rewrite_column
 from unitraj_awta.data.samples import SampleConfig
 
 AV2 = Path("/work/shared/data/av2")
@@ -29,18 +30,18 @@ def test_blocks_round_trip_bit_exact(dtype, delta):
     else:
         info = np.iinfo(dtype)
         a = rng.integers(info.min, info.max, (50, 7, 3), dtype=dtype, endpoint=True)
-    got = cache._decode_block(cache._encode_block(a, delta), a.dtype, a.shape[1:], a.shape[0], delta)
+    got = cache_columns.decode_block(cache_columns.encode_block(a, delta), a.dtype, a.shape[1:], a.shape[0], delta)
     assert got.dtype == a.dtype and got.shape == a.shape
     assert got.tobytes() == a.tobytes()  # bits, not values: NaN payloads and -0.0 survive too
-    empty = cache._decode_block(cache._encode_block(a[:0], delta), a.dtype, a.shape[1:], 0, delta)
+    empty = cache_columns.decode_block(cache_columns.encode_block(a[:0], delta), a.dtype, a.shape[1:], 0, delta)
     assert empty.shape == (0, 7, 3)
 
 
 def test_column_rows_across_blocks_and_rewrite(tmp_path):
     a = np.arange(40 * 3, dtype=np.float32).reshape(40, 3) * 0.37
-    spec = cache._write_zcolumn(tmp_path, "seg_points", a, np.array([0, 5, 5, 17, 40]))  # one block empty
-    (tmp_path / cache.COLUMNS).write_text(json.dumps({"seg_points": spec}))
-    col = cache._ZColumn(tmp_path, "seg_points", spec)
+    spec = cache_columns.write_zcolumn(tmp_path, "seg_points", a, np.array([0, 5, 5, 17, 40]), True)  # one block empty
+    (tmp_path / cache_columns.COLUMNS).write_text(json.dumps({"seg_points": spec}))
+    col = cache_columns.ZColumn(tmp_path, "seg_points", spec)
     for r0, r1 in [(0, 5), (5, 17), (3, 30), (0, 40), (39, 40), (7, 7)]:
         np.testing.assert_array_equal(col.rows(r0, r1), a[r0:r1])
     b = a.copy()
@@ -53,7 +54,7 @@ def test_column_rows_across_blocks_and_rewrite(tmp_path):
 def test_shard_layout_compresses_the_bulky_columns(tmp_path):
     run_pipeline(SyntheticSource(3, dense=True), tmp_path, SampleConfig(**PRESETS["wayformer"]), progress=False)
     shard = tmp_path / "shard_00000"
-    spec = json.loads((shard / cache.COLUMNS).read_text())
+    spec = json.loads((shard / cache_columns.COLUMNS).read_text())
     assert set(spec) == set(cache._Z_PER_SAMPLE) | set(cache._Z_PER_SCENE) | set(cache._Z_WHOLE)
     assert not (shard / "agent_states.npy").exists() and (shard / "origin.npy").exists()
     assert not list(shard.glob("*.pkl"))

@@ -15,7 +15,8 @@ from data_prep.source import Failure, SceneSource
 from data_prep.synthetic import SyntheticSource
 from tests.helpers.train_runs import compose_train, train_tiny
 from unitraj_awta.config_checks import ConfigError
-from unitraj_awta.data.cache import CacheError, CacheReader, read_column, rewrite_column
+from unitraj_awta.data.cache import CacheError, CacheReader
+from unitraj_awta.data.cache_columns import read_column, rewrite_column
 from unitraj_awta.data.samples import SampleConfig
 from unitraj_awta.guards import NonFiniteError, NonFiniteGuard
 

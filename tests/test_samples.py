@@ -7,7 +7,9 @@ import pytest
 
 from tests.helpers.known_scenes import straight_scene, transform_scene
 from unitraj_awta.data.features import FeatureConfig, agent_features, map_features
-from unitraj_awta.data.samples import SampleConfig, build_samples, resample_polylines, to_world
+from unitraj_awta.data.map_segments import resample_polylines
+from unitraj_awta.data.samples import SampleConfig, build_samples
+from unitraj_awta.geometry import to_world
 from unitraj_awta.scene import ObjectType, PolylineType, SceneError
 
 CFG = SampleConfig(max_agents=8, max_polylines=64, max_points=20, map_range=100.0)

@@ -30,8 +30,8 @@ import pytest
 from data_prep.presets import PRESETS
 from data_prep.scenarionet import ScenarioNetSource
 from tests.helpers.known_scenes import straight_scene
-from unitraj_awta.data.map_selection import interpolate_from_start, split_pieces
 from unitraj_awta.data.samples import SampleConfig, build_samples, path_length
+from unitraj_awta.data.unitraj_map import interpolate_from_start, split_pieces
 from unitraj_awta.scene import ObjectType, PolylineType, polylines_to_arrays
 
 DB = Path("/work/shared/data/scenarionet/unitraj_nuscenes61")

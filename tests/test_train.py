@@ -9,7 +9,7 @@ import torch
 from hydra import compose, initialize_config_dir
 
 from tests.helpers.train_runs import REPO, TINY, run_script
-from unitraj_awta.data.samples import to_world
+from unitraj_awta.geometry import to_world
 
 # end-to-end runs of train.py: among the longest of the suite (--durations); CI runs them
 pytestmark = pytest.mark.slow

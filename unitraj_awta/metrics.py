@@ -24,11 +24,6 @@ Tensor = torch.Tensor
 SAMPLE_KEYS = ("minADE", "minFDE", "miss", "brier_minFDE", "wADE", "wFDE")
 
 
-def final_valid_index(gt_valid: Tensor) -> Tensor:
-    """[B, T] bool -> [B] long index of the last valid step (T - 1 when none is valid)."""
-    return last_valid_index(gt_valid)
-
-
 def forecasting_metrics(pred_trajs: Tensor, pred_probs: Tensor, gt_trajs: Tensor, gt_valid: Tensor,
                         miss_threshold: float = 2.0) -> dict[str, Tensor]:
     """Per-sample minADE / minFDE / miss / Brier-minFDE (and probability-weighted wADE / wFDE).
@@ -61,7 +56,7 @@ def forecasting_metrics(pred_trajs: Tensor, pred_probs: Tensor, gt_trajs: Tensor
     n_valid = valid.sum(-1)  # [B]
     err_valid = torch.where(valid[:, None], err, err.new_zeros(()))
     ade = err_valid.sum(-1) / n_valid[:, None]  # [B, K]; 0/0 = NaN without a valid step
-    last = final_valid_index(valid)
+    last = last_valid_index(valid)
     fde = err.gather(2, last[:, None, None].expand(B, K, 1)).squeeze(2)  # [B, K]
     min_ade = ade.min(dim=-1).values
     min_fde, best = fde.min(dim=-1)  # torch returns the first index of the minimum

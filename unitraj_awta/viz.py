@@ -21,6 +21,7 @@ import torch
 from matplotlib.figure import Figure
 
 from unitraj_awta.data.batch import Batch
+from unitraj_awta.geometry import last_valid_index
 
 CMAP = "plasma"
 
@@ -44,7 +45,7 @@ def plot_sample(ax, batch: Batch, i: int, trajs=None, probs=None, title: str | N
         m = amask[n]
         if m.any():
             ax.plot(apos[n, m, 0], apos[n, m, 1], color="tab:blue", alpha=0.35, lw=1.0, zorder=2)
-            last = np.flatnonzero(m)[-1]
+            last = last_valid_index(m)
             ax.scatter(apos[n, last, 0], apos[n, last, 1], s=10, color="tab:blue", alpha=0.5, zorder=2)
     m0 = amask[0]
     ax.plot(apos[0, m0, 0], apos[0, m0, 1], color="navy", lw=2.0, zorder=4, label="history")

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from unitraj_awta.geometry import wrap_angle
 from unitraj_awta.scene import ObjectType, PolylineType, Scene, SignalState, TrackRole, polylines_to_arrays
 
 P = PolylineType
@@ -51,7 +52,7 @@ def transform_scene(scene: Scene, yaw: float, shift: tuple[float, float]) -> Sce
     mp = scene.map_points.astype(np.float64).copy()
     mp[:, :2] = mp[:, :2] @ R.T + np.asarray(shift)
     vel = scene.velocities.astype(np.float64) @ R.T
-    head = (scene.headings + yaw + np.pi) % (2 * np.pi) - np.pi
+    head = wrap_angle(scene.headings + yaw)
     out = Scene(**{**scene.__dict__})
     out.positions = np.where(scene.valid[..., None], pos, 0).astype(np.float32)
     out.velocities = np.where(scene.valid[..., None], vel, 0).astype(np.float32)

@@ -13,13 +13,13 @@ Layout of a cache directory:
 
 Compression (schema 3) is lossless: each block's bytes are shuffled by byte plane (all first bytes of
 the values, then all second bytes, ...), map points are first delta-coded along the polyline on their
-integer bit patterns (wrapping int32 arithmetic, so exactly invertible), then zlib'd. A block is what
-one read needs: one sample's agents, one scene's map points, so a random read decompresses a few
-tens of KB, never a whole shard.
+integer bit patterns (wrapping int32 arithmetic, so exactly invertible), then zlib'd (`cache_columns`).
+A block is what one read needs: one sample's agents, one scene's map points, so a random read
+decompresses a few tens of KB, never a whole shard.
 
 Each scene's map segments are stored once per shard (`seg_*`, `scene_*`); a sample keeps the indices
 of its segments (`map_index`) and its frame (`origin`, `origin_z`); its agent-frame map is rebuilt at
-load time by `samples.map_to_agent_frame`, bit-identical to what `build_samples` returned.
+load time by `map_segments.map_to_agent_frame`, bit-identical to what `build_samples` returned.
     ...
 
 A shard is written under a temporary name and renamed when complete, so a killed job never leaves a
@@ -32,18 +32,17 @@ import json
 import os
 import shutil
 import socket
-import zlib
 from bisect import bisect_right
 from pathlib import Path
 
 import numpy as np
 
-from unitraj_awta.data.samples import Sample, SampleConfig, gather_segments, map_to_agent_frame
+from unitraj_awta.data.cache_columns import COLUMNS, ZColumn, columns_spec, write_zcolumn
+from unitraj_awta.data.map_segments import gather_segments, map_to_agent_frame
+from unitraj_awta.data.samples import Sample, SampleConfig
+from unitraj_awta.geometry import last_valid_index
 
 SCHEMA_VERSION = 3
-COLUMNS = "columns.json"
-#: zlib level: 6 gives within 1 % of 9's size at a third of its time; decoding speed is the same
-ZLIB_LEVEL = 6
 MANIFEST = "manifest.json"
 SHARD_REPORT = "report.json"
 
@@ -94,8 +93,7 @@ def _pack(samples: list[Sample], cfg: SampleConfig) -> dict[str, np.ndarray]:
     arrays["mode_label"] = np.array([s.mode_label for s in samples], np.int16)
     arrays["target"] = np.array([s.target for s in samples], np.float32).reshape(S, T, 4)
     arrays["target_mask"] = np.array([s.target_mask for s in samples], bool).reshape(S, T)
-    arrays["target_final_idx"] = np.array(
-        [int(np.flatnonzero(s.target_mask)[-1]) for s in samples], np.int64)
+    arrays["target_final_idx"] = last_valid_index(arrays["target_mask"])
     arrays["scenario_id"] = np.array([s.scenario_id for s in samples], dtype=np.str_)
     arrays["track_id"] = np.array([s.track_id for s in samples], dtype=np.str_)
     counts = [s.agent_states.shape[0] for s in samples]
@@ -143,121 +141,12 @@ def _pack(samples: list[Sample], cfg: SampleConfig) -> dict[str, np.ndarray]:
     return arrays
 
 
-# ------------------------------------------------------------------------- compressed columns
-
-_INT = {1: np.uint8, 2: np.int16, 4: np.int32, 8: np.int64}
-_UINT = {2: np.uint16, 4: np.uint32, 8: np.uint64}
 #: compressed per sample (blocks = the sample's rows), per scene, or as one block per shard
 _Z_PER_SAMPLE = {name: "agent_offsets" for name in _AGENT} | {"map_index": "poly_offsets"}
 _Z_PER_SCENE = ("seg_points",)
 _Z_WHOLE = ("target", "seg_point_offsets")
 #: delta-coded along axis 0 (consecutive map points are close, their bit patterns too)
 _Z_DELTA = ("seg_points",)
-
-
-def _encode_block(arr: np.ndarray, delta: bool) -> bytes:
-    """One block [R, ...] -> zlib bytes of its (delta-coded,) byte-plane-shuffled values."""
-    a = np.ascontiguousarray(arr)
-    w = a.dtype.itemsize
-    if delta and a.shape[0]:
-        iv = a.view(_INT[w]).reshape(a.shape[0], -1)
-        a = np.diff(iv, axis=0, prepend=np.zeros((1, iv.shape[1]), iv.dtype))  # wraps: invertible
-    planes = np.frombuffer(a.tobytes(), np.uint8).reshape(-1, w).T
-    return zlib.compress(planes.tobytes(), ZLIB_LEVEL)
-
-
-def _decode_block(data: bytes, dtype: np.dtype, tail: tuple[int, ...], rows: int, delta: bool) -> np.ndarray:
-    """Inverse of `_encode_block`: bit-identical values [rows, *tail]."""
-    if rows == 0:
-        return np.zeros((0,) + tail, dtype)
-    w = dtype.itemsize
-    planes = np.frombuffer(zlib.decompress(data), np.uint8).reshape(w, -1)
-    if w == 1:
-        flat = planes[0]
-    else:  # join the byte planes with shifts (little-endian: plane j holds bits 8j..8j+7), ~3x a transpose
-        u = _UINT[w]
-        flat = planes[0].astype(u)
-        for j in range(1, w):
-            flat |= planes[j].astype(u) << u(8 * j)
-    if delta:
-        flat = np.cumsum(flat.view(_INT[w]).reshape(rows, -1), axis=0, dtype=_INT[w])
-    return flat.view(dtype).reshape((rows,) + tail)
-
-
-def _write_zcolumn(shard_dir: Path, name: str, arr: np.ndarray, row_offsets: np.ndarray) -> dict:
-    """Store `arr` as compressed blocks cut at `row_offsets` [B + 1]; return its columns.json entry."""
-    delta = name in _Z_DELTA
-    rows = np.asarray(row_offsets, np.int64)
-    blocks = [_encode_block(arr[r0:r1], delta) for r0, r1 in zip(rows[:-1], rows[1:])]
-    byte_off = np.concatenate([[0], np.cumsum([len(b) for b in blocks], dtype=np.int64)]).astype(np.int64)
-    np.save(shard_dir / f"{name}.z.npy", np.frombuffer(b"".join(blocks), np.uint8), allow_pickle=False)
-    np.save(shard_dir / f"{name}.zidx.npy", np.stack([rows, byte_off], axis=1), allow_pickle=False)
-    return {"dtype": np.dtype(arr.dtype).str, "shape": list(arr.shape[1:]), "delta": delta}
-
-
-class _ZColumn:
-    """Random access to the rows of a compressed column; keeps the last decoded block (the reads of one
-    scene's samples share its map block)."""
-
-    def __init__(self, shard_dir: Path, name: str, spec: dict):
-        self.name = name
-        self.data = np.load(shard_dir / f"{name}.z.npy", mmap_mode="r", allow_pickle=False)
-        self.index = np.load(shard_dir / f"{name}.zidx.npy", allow_pickle=False)  # [B + 1, 2], small
-        self.starts = self.index[:, 0]
-        self.dtype, self.tail, self.delta = np.dtype(spec["dtype"]), tuple(spec["shape"]), bool(spec["delta"])
-        self._last: tuple[int, np.ndarray | None] = (-1, None)
-
-    def __len__(self) -> int:
-        return int(self.starts[-1])
-
-    def block(self, b: int) -> np.ndarray:
-        if self._last[0] != b:
-            (r0, b0), (r1, b1) = self.index[b], self.index[b + 1]
-            self._last = (b, _decode_block(self.data[b0:b1].tobytes(), self.dtype, self.tail, int(r1 - r0),
-                                           self.delta))
-        return self._last[1]
-
-    def rows(self, r0: int, r1: int) -> np.ndarray:
-        """Rows [r0, r1) (read-only view when inside one block)."""
-        if r1 <= r0:
-            return np.zeros((0,) + self.tail, self.dtype)
-        b = int(np.searchsorted(self.starts, r0, side="right")) - 1
-        if r1 <= self.starts[b + 1]:
-            return self.block(b)[r0 - self.starts[b]:r1 - self.starts[b]]
-        parts = []
-        while r0 < r1:
-            end = min(r1, int(self.starts[b + 1]))
-            parts.append(self.block(b)[r0 - self.starts[b]:end - self.starts[b]])
-            r0, b = end, b + 1
-        return np.concatenate(parts)
-
-    def all(self) -> np.ndarray:
-        return self.rows(0, len(self))
-
-
-def _columns_spec(shard_dir: Path) -> dict:
-    with open(Path(shard_dir) / COLUMNS) as f:
-        return json.load(f)
-
-
-def read_column(shard_dir: str | os.PathLike, name: str) -> np.ndarray:
-    """Any column of a shard as a full array (plain or compressed)."""
-    shard_dir = Path(shard_dir)
-    spec = _columns_spec(shard_dir)
-    if name in spec:
-        return _ZColumn(shard_dir, name, spec[name]).all().copy()
-    return np.load(shard_dir / f"{name}.npy", allow_pickle=False)
-
-
-def rewrite_column(shard_dir: str | os.PathLike, name: str, arr: np.ndarray) -> None:
-    """Replace a column's values in place, same shape and blocks (for repairs and fault-injection tests)."""
-    shard_dir = Path(shard_dir)
-    spec = _columns_spec(shard_dir)
-    if name in spec:
-        rows = np.load(shard_dir / f"{name}.zidx.npy", allow_pickle=False)[:, 0]
-        _write_zcolumn(shard_dir, name, np.asarray(arr, spec[name]["dtype"]), rows)
-    else:
-        np.save(shard_dir / f"{name}.npy", arr, allow_pickle=False)
 
 
 def _save_shard_arrays(shard_dir: Path, arrays: dict[str, np.ndarray]) -> None:
@@ -267,11 +156,11 @@ def _save_shard_arrays(shard_dir: Path, arrays: dict[str, np.ndarray]) -> None:
     specs = {}
     for name, arr in arrays.items():
         if name in _Z_PER_SAMPLE:
-            specs[name] = _write_zcolumn(shard_dir, name, arr, arrays[_Z_PER_SAMPLE[name]])
+            specs[name] = write_zcolumn(shard_dir, name, arr, arrays[_Z_PER_SAMPLE[name]], name in _Z_DELTA)
         elif name in _Z_PER_SCENE:
-            specs[name] = _write_zcolumn(shard_dir, name, arr, scene_rows)
+            specs[name] = write_zcolumn(shard_dir, name, arr, scene_rows, name in _Z_DELTA)
         elif name in _Z_WHOLE:
-            specs[name] = _write_zcolumn(shard_dir, name, arr, np.array([0, arr.shape[0]]))
+            specs[name] = write_zcolumn(shard_dir, name, arr, np.array([0, arr.shape[0]]), name in _Z_DELTA)
         else:
             np.save(shard_dir / f"{name}.npy", arr, allow_pickle=False)
     with open(shard_dir / COLUMNS, "w") as f:
@@ -326,10 +215,10 @@ def config_mismatch(expected: dict, found: dict) -> str | None:
 class _Shard:
     def __init__(self, path: Path):
         self.path = path
-        spec = _columns_spec(path)
+        spec = columns_spec(path)
         self.arrays = {p.name[:-4]: np.load(p, mmap_mode="r", allow_pickle=False) for p in path.glob("*.npy")
                        if not p.name.endswith((".z.npy", ".zidx.npy"))}
-        self.z = {name: _ZColumn(path, name, entry) for name, entry in spec.items()}
+        self.z = {name: ZColumn(path, name, entry) for name, entry in spec.items()}
         self.size = int(self.arrays["origin"].shape[0])
         # small and hit on every read: keep in memory
         self.seg_point_offsets = self.z["seg_point_offsets"].all()

@@ -6,7 +6,7 @@ from enum import IntEnum
 
 import numpy as np
 
-from unitraj_awta.geometry import wrap_angle
+from unitraj_awta.geometry import last_valid_index, rotate_into_frame, wrap_angle
 
 
 class TrajectoryType(IntEnum):
@@ -36,8 +36,7 @@ def classify_trajectory(start_xy: np.ndarray, start_heading: float, start_v: np.
                         end_xy: np.ndarray, end_heading: float, end_v: np.ndarray) -> TrajectoryType:
     """WOMD's rule-based class of a track from its first and last state (any common frame)."""
     delta = np.asarray(end_xy, np.float64) - np.asarray(start_xy, np.float64)
-    c, s = np.cos(start_heading), np.sin(start_heading)
-    dx, dy = c * delta[0] + s * delta[1], -s * delta[0] + c * delta[1]
+    dx, dy = rotate_into_frame(delta, np.cos(start_heading), np.sin(start_heading))
     max_speed = max(float(np.hypot(*start_v)), float(np.hypot(*end_v)))
     heading_diff = float(wrap_angle(end_heading - start_heading))
     if max_speed < _MAX_SPEED_STATIONARY and float(np.hypot(*delta)) < _MAX_DISPLACEMENT_STATIONARY:
@@ -81,7 +80,7 @@ def kalman_difficulty(past_xy: np.ndarray, past_valid: np.ndarray, future_xy: np
             pos = pos + k0 * innov
             vel = vel + k1 * innov
             p00, p01, p11 = (1 - k0) * p00, (1 - k0) * p01, p11 - k1 * p01
-    last = int(np.flatnonzero(future_valid)[-1])
+    last = int(last_valid_index(future_valid))
     horizon = (last + 1) * dt
     pred = pos + vel * horizon
     return float(np.linalg.norm(pred - future_xy[last]))

@@ -11,19 +11,14 @@ from __future__ import annotations
 
 from collections import Counter
 from dataclasses import asdict, dataclass, field
+from typing import NamedTuple
 
 import numpy as np
 
 from unitraj_awta.data.labels import classify_trajectory, kalman_difficulty
-from unitraj_awta.data.map_selection import (  # noqa: F401  (re-exported for the cache and tests)
-    MAP_SELECTIONS,
-    MapSegments,
-    build_map_segments,
-    gather_segments,
-    map_to_agent_frame,
-    resample_polylines,
-    select_maps,
-)
+from unitraj_awta.data.map_segments import MapSegments, gather_segments, map_to_agent_frame
+from unitraj_awta.data.map_selection import MAP_SELECTIONS, select_maps
+from unitraj_awta.geometry import last_valid_index, rotate_into_frame, wrap_angle
 from unitraj_awta.scene import ObjectType, Scene
 
 AGENT_FILTERS = ("unitraj", "window")
@@ -169,16 +164,6 @@ def _window(arr: np.ndarray, frames: np.ndarray) -> np.ndarray:
     return out
 
 
-def _rotate(xy: np.ndarray, c: float, s: float) -> np.ndarray:
-    """Rotate [..., 2] by -heading given its cos/sin."""
-    x, y = xy[..., 0], xy[..., 1]
-    return np.stack([c * x + s * y, -s * x + c * y], axis=-1)
-
-
-def _wrap(a: np.ndarray) -> np.ndarray:
-    return (a + np.pi) % (2 * np.pi) - np.pi
-
-
 def path_length(scene: Scene) -> np.ndarray:
     """[A] planar path length over each track's valid frames, gaps bridged (ScenarioNet's
     `moving_distance`, which UniTraj's filter reads)."""
@@ -238,6 +223,97 @@ def select_agents_to_predict(scene: Scene, cfg: SampleConfig, cur: int, report: 
     return out
 
 
+class _Windows(NamedTuple):
+    """Every track of a scene over the frames of its samples (zero outside the scene): the past
+    [A, Tp, ...] (incl. the current frame) and the future [A, T, ...]."""
+
+    past_positions: np.ndarray
+    past_headings: np.ndarray
+    past_velocities: np.ndarray
+    past_sizes: np.ndarray
+    past_valid: np.ndarray
+    future_positions: np.ndarray
+    future_velocities: np.ndarray
+    future_valid: np.ndarray
+
+    @classmethod
+    def of(cls, scene: Scene, past_frames: np.ndarray, future_frames: np.ndarray, future_valid: np.ndarray
+           ) -> _Windows:
+        def past(arr: np.ndarray) -> np.ndarray:
+            return _window(arr, past_frames)
+
+        return cls(past(scene.positions), past(scene.headings), past(scene.velocities), past(scene.sizes),
+                   past(scene.valid), _window(scene.positions, future_frames),
+                   _window(scene.velocities, future_frames), future_valid)
+
+
+class _AgentFrame(NamedTuple):
+    """The frame of one sample: its agent's position [3] float32 and heading at the current frame."""
+
+    position: np.ndarray
+    heading: float
+    cos: float
+    sin: float
+
+    @classmethod
+    def at(cls, scene: Scene, agent: int, cur: int) -> _AgentFrame:
+        heading = float(scene.headings[agent, cur])
+        position = np.array([float(v) for v in scene.positions[agent, cur]], np.float32)
+        return cls(position, heading, np.cos(heading), np.sin(heading))
+
+    def xy(self, world_xy: np.ndarray) -> np.ndarray:
+        """World positions [..., 2] float32 -> agent frame."""
+        return rotate_into_frame(world_xy - self.position[:2], self.cos, self.sin)
+
+    def vector(self, world_vector: np.ndarray) -> np.ndarray:
+        """World vectors (velocities) [..., 2] -> agent frame."""
+        return rotate_into_frame(world_vector, self.cos, self.sin)
+
+
+def _context_agents(scene: Scene, cur: int, agent: int, has_past: np.ndarray, max_agents: int) -> np.ndarray:
+    """Indices [N] of a sample's agents: any valid past frame, nearest at the current frame first, the
+    predicted agent first of all; at most `max_agents`."""
+    cur_xy = scene.positions[:, cur, :2]
+    dist = np.linalg.norm(cur_xy - cur_xy[agent], axis=-1)
+    dist = np.where(scene.valid[:, cur], dist, 1e10)
+    dist[agent] = -1.0
+    order = np.argsort(dist, kind="stable")
+    return order[has_past[order]][:max_agents]
+
+
+def _past_states(win: _Windows, agents: np.ndarray, frame: _AgentFrame) -> tuple[np.ndarray, np.ndarray]:
+    """(agent_states [N, Tp, 9] float32 in `frame`, zero where invalid; agent_valid [N, Tp])."""
+    valid = win.past_valid[agents]
+    states = np.zeros(valid.shape + (len(AGENT_STATE_CHANNELS),), np.float32)
+    states[..., 0:2] = frame.xy(win.past_positions[agents, :, :2])
+    states[..., 2] = win.past_positions[agents, :, 2] - float(frame.position[2])
+    states[..., 3:6] = win.past_sizes[agents]
+    states[..., 6] = wrap_angle(win.past_headings[agents] - frame.heading)
+    states[..., 7:9] = frame.vector(win.past_velocities[agents])
+    states[~valid] = 0.0
+    return states, valid
+
+
+def _future_states(win: _Windows, agents: np.ndarray, frame: _AgentFrame) -> tuple[np.ndarray, np.ndarray]:
+    """(agent_future [N, T, 4] float32 x, y, vx, vy in `frame`, zero where invalid; its valid [N, T])."""
+    valid = win.future_valid[agents]
+    future = np.zeros(valid.shape + (4,), np.float32)
+    future[..., 0:2] = frame.xy(win.future_positions[agents, :, :2])
+    future[..., 2:4] = frame.vector(win.future_velocities[agents])
+    future[~valid] = 0.0
+    return future, valid
+
+
+def _trajectory_type(scene: Scene, agent: int, cur: int, frame: _AgentFrame, states: np.ndarray,
+                     future: np.ndarray, future_valid: np.ndarray) -> int:
+    """WOMD's class of the predicted agent from its current state to its last valid future one."""
+    last = int(last_valid_index(future_valid[0]))
+    end = cur + 1 + last
+    end_heading = float(wrap_angle(scene.headings[agent, end] - frame.heading)) if end < scene.num_frames else 0.0
+    return int(classify_trajectory(np.zeros(2), 0.0, states[0, -1, 7:9], future[0, last, 0:2], end_heading,
+                                   future[0, last, 2:4]))
+
+
 def build_samples(scene: Scene, cfg: SampleConfig) -> tuple[list[Sample], BuildReport]:
     """All samples of one scene. Samples whose future has no valid step are dropped and counted.
 
@@ -247,81 +323,43 @@ def build_samples(scene: Scene, cfg: SampleConfig) -> tuple[list[Sample], BuildR
     if not 0 <= cur < scene.num_frames:
         report.dropped["current_frame_outside_scene"] += 1
         return [], report
-    targets = select_agents_to_predict(scene, cfg, cur, report)
     past_frames = np.arange(cur - cfg.past_len + 1, cur + 1)
-    fut_frames = np.arange(cur + 1, cur + 1 + cfg.future_len)
-    valid_f = _window(scene.valid, fut_frames)
+    future_frames = np.arange(cur + 1, cur + 1 + cfg.future_len)
+    future_valid = _window(scene.valid, future_frames)
     kept = []
-    for a in targets:
-        if not valid_f[a].any():
+    for a in select_agents_to_predict(scene, cfg, cur, report):
+        if not future_valid[a].any():
             report.dropped["no_valid_future"] += 1
             continue
         kept.append(a)
     if not kept:
         return [], report
-    pos_p, pos_f = _window(scene.positions, past_frames), _window(scene.positions, fut_frames)
-    head_p = _window(scene.headings, past_frames)
-    vel_p, vel_f = _window(scene.velocities, past_frames), _window(scene.velocities, fut_frames)
-    size_p = _window(scene.sizes, past_frames)
-    valid_p = _window(scene.valid, past_frames)
-    has_past = valid_p.any(1)
-    cur_xy = scene.positions[:, cur, :2]
+    win = _Windows.of(scene, past_frames, future_frames, future_valid)
+    has_past = win.past_valid.any(1)
     origins = np.array([[scene.positions[a, cur, 0], scene.positions[a, cur, 1], scene.headings[a, cur]]
                         for a in kept], np.float64)
     segments, map_choice = select_maps(scene, cfg, origins)
 
     samples = []
-    for a, origin, keep in zip(kept, origins, map_choice):
-        ox, oy, oz = (float(v) for v in scene.positions[a, cur])
-        heading = float(scene.headings[a, cur])
-        c, s = np.cos(heading), np.sin(heading)
-        # context agents: any valid past frame, nearest at the current frame, predicted agent first
-        dist = np.linalg.norm(cur_xy - cur_xy[a], axis=-1)
-        dist = np.where(scene.valid[:, cur], dist, 1e10)
-        dist[a] = -1.0
-        order = np.argsort(dist, kind="stable")
-        order = order[has_past[order]][: cfg.max_agents]
-        center = np.array([ox, oy, oz], np.float32)
-        st = np.zeros((order.shape[0], cfg.past_len, 9), np.float32)
-        st[..., 0:2] = _rotate(pos_p[order, :, :2] - center[:2], c, s)
-        st[..., 2] = pos_p[order, :, 2] - oz
-        st[..., 3:6] = size_p[order]
-        st[..., 6] = _wrap(head_p[order] - heading)
-        st[..., 7:9] = _rotate(vel_p[order], c, s)
-        vp = valid_p[order]
-        st[~vp] = 0.0
-        fut = np.zeros((order.shape[0], cfg.future_len, 4), np.float32)
-        fut[..., 0:2] = _rotate(pos_f[order, :, :2] - center[:2], c, s)
-        fut[..., 2:4] = _rotate(vel_f[order], c, s)
-        vf = valid_f[order]
-        fut[~vf] = 0.0
-
-        keep = np.asarray(keep, np.int64)
-        counts = np.diff(segments.offsets)[keep]
-        moff = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
-        mtypes = segments.types[keep]
-
-        last = int(np.flatnonzero(vf[0])[-1])
-        ttype = classify_trajectory(np.zeros(2), 0.0, st[0, -1, 7:9], fut[0, last, 0:2],
-                                    float(_wrap(scene.headings[a, cur + 1 + last] - heading))
-                                    if cur + 1 + last < scene.num_frames else 0.0, fut[0, last, 2:4])
-        kd = kalman_difficulty(st[0, :, 0:2], vp[0], fut[0, :, 0:2], vf[0])
+    for a, origin, map_index in zip(kept, origins, map_choice):
+        frame = _AgentFrame.at(scene, a, cur)
+        agents = _context_agents(scene, cur, a, has_past, cfg.max_agents)
+        states, past_valid = _past_states(win, agents, frame)
+        future, future_valid_n = _future_states(win, agents, frame)
+        map_index = np.asarray(map_index, np.int64)
+        map_offsets = np.concatenate([[0], np.cumsum(np.diff(segments.offsets)[map_index])]).astype(np.int64)
         samples.append(Sample(
             scenario_id=str(scene.scenario_id), track_id=str(scene.track_ids[a]),
             origin=origin,
-            agent_states=st, agent_valid=vp, agent_type=scene.object_type[order].astype(np.int8),
-            agent_is_sdc=scene.is_sdc[order].astype(bool), agent_future=fut, agent_future_valid=vf,
-            map_offsets=moff, map_types=mtypes.astype(np.int8),
-            object_type=int(scene.object_type[a]), trajectory_type=int(ttype), kalman_difficulty=kd,
+            agent_states=states, agent_valid=past_valid, agent_type=scene.object_type[agents].astype(np.int8),
+            agent_is_sdc=scene.is_sdc[agents].astype(bool), agent_future=future, agent_future_valid=future_valid_n,
+            map_offsets=map_offsets, map_types=segments.types[map_index].astype(np.int8),
+            object_type=int(scene.object_type[a]),
+            trajectory_type=_trajectory_type(scene, a, cur, frame, states, future, future_valid_n),
+            kalman_difficulty=kalman_difficulty(states[0, :, 0:2], past_valid[0], future[0, :, 0:2],
+                                                future_valid_n[0]),
             mode_label=int(scene.mode_label[a]) if scene.mode_label is not None else -1,
-            origin_z=oz, map_source=segments, map_index=keep.astype(np.int32),
+            origin_z=float(frame.position[2]), map_source=segments, map_index=map_index.astype(np.int32),
         ))
     report.samples = len(samples)
     return samples, report
-
-
-def to_world(xy: np.ndarray, origin: np.ndarray) -> np.ndarray:
-    """Map agent-frame points [..., 2] back to the world frame given origin (x, y, heading)."""
-    c, s = np.cos(origin[2]), np.sin(origin[2])
-    x, y = xy[..., 0], xy[..., 1]
-    return np.stack([c * x - s * y + origin[0], s * x + c * y + origin[1]], axis=-1)

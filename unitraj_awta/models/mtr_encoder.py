@@ -8,6 +8,7 @@ import torch
 from torch import nn
 
 from unitraj_awta.data.batch import Batch
+from unitraj_awta.geometry import last_valid_index
 from unitraj_awta.models.layers import (
     AttentionMask,
     FeedForward,
@@ -24,8 +25,7 @@ Tensor = torch.Tensor
 
 def last_valid_xy(feats: Tensor, mask: Tensor) -> Tensor:
     """feats [B, N, Tp, F] (x, y at 0:2), mask [B, N, Tp] -> [B, N, 2] x, y at each agent's last valid frame."""
-    Tp = mask.shape[-1]
-    last = Tp - 1 - mask.flip(-1).to(torch.uint8).argmax(-1)  # [B, N]
+    last = last_valid_index(mask)  # [B, N]
     xy = feats[..., 0:2].gather(2, last[..., None, None].expand(-1, -1, 1, 2)).squeeze(2)
     return xy * mask.any(-1, keepdim=True).to(xy.dtype)
 

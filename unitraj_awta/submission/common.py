@@ -6,7 +6,7 @@ from pathlib import Path
 
 import numpy as np
 
-from unitraj_awta.data.samples import to_world
+from unitraj_awta.geometry import to_world
 
 REQUIRED = ("scenario_id", "track_id", "trajs_world", "probs")
 

@@ -1,0 +1,355 @@
+"""UniTraj's map rules: "box" (its Wayformer's `get_map_data`) and "split" (its MTR's
+`get_manually_split_map_data`), see `map_selection` for what each keeps.
+
+UniTraj's map points (both rules): the polyline types it knows (`UNITRAJ_MAP_TYPES`); road lines
+and edges, and lanes of fewer than `max_points` points, interpolated every `point_spacing` metres from
+the start (the end point dropped, as UniTraj's `interpolate_polyline`); other points as they are.
+They are computed only near the agents (`unitraj_points`). Differences from UniTraj's code are listed
+in docs/samples.md.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from unitraj_awta.data.map_segments import MapSegments, gather_segments, scene_center, segments_from_pieces
+from unitraj_awta.geometry import to_agent_frame
+from unitraj_awta.scene import PolylineType, Scene
+
+_P = PolylineType
+_UNITRAJ_LANES = frozenset(int(t) for t in (_P.LANE_FREEWAY, _P.LANE_SURFACE_STREET, _P.LANE_BIKE))
+#: interpolated whatever their length (UniTraj's road lines and road edges)
+_UNITRAJ_ALWAYS_INTERPOLATED = frozenset(int(t) for t in (
+    _P.ROAD_LINE_BROKEN_SINGLE_WHITE, _P.ROAD_LINE_SOLID_SINGLE_WHITE, _P.ROAD_LINE_SOLID_DOUBLE_WHITE,
+    _P.ROAD_LINE_BROKEN_SINGLE_YELLOW, _P.ROAD_LINE_BROKEN_DOUBLE_YELLOW, _P.ROAD_LINE_SOLID_SINGLE_YELLOW,
+    _P.ROAD_LINE_SOLID_DOUBLE_YELLOW, _P.ROAD_LINE_PASSING_DOUBLE_YELLOW, _P.ROAD_EDGE_BOUNDARY,
+    _P.ROAD_EDGE_MEDIAN))
+#: the polyline types UniTraj's table knows; it maps the others (undefined lanes, unknown road lines,
+#: driveways, drivable areas) to 0 and skips them
+UNITRAJ_MAP_TYPES = _UNITRAJ_LANES | _UNITRAJ_ALWAYS_INTERPOLATED | frozenset(
+    int(t) for t in (_P.STOP_SIGN, _P.CROSSWALK, _P.SPEED_BUMP))
+
+
+def interpolate_from_start(points: np.ndarray, offsets: np.ndarray, spacing: float
+                           ) -> tuple[np.ndarray, np.ndarray]:
+    """UniTraj's `interpolate_polyline`, vectorised: points every `spacing` metres of planar arc
+    length from the start, strictly before the end (the end point is dropped); a one-point
+    polyline stays as it is, a zero-length one becomes empty. z is interpolated (UniTraj zeroes it).
+
+    points: [P, 3] float64, offsets: [L + 1] -> (new points [Q, 3] float64, new offsets [L + 1]).
+    """
+    L = offsets.shape[0] - 1
+    counts = np.diff(offsets)
+    if L == 0 or points.shape[0] == 0:
+        return np.zeros((0, 3)), np.zeros(L + 1, np.int64)
+    poly_of_point = np.repeat(np.arange(L), counts)
+    step = np.linalg.norm(np.diff(points[:, :2], axis=0), axis=1)
+    step[poly_of_point[1:] != poly_of_point[:-1]] = 0.0  # no arc across polylines
+    gs = np.concatenate([[0.0], np.cumsum(step)])
+    first = offsets[:-1]
+    last = np.maximum(offsets[1:] - 1, first)
+    length = np.where(counts > 0, gs[last] - gs[first], 0.0)
+    # np.arange(0, length, spacing) has ceil(length / spacing) values
+    n_out = np.where(counts == 1, 1, np.ceil(length / spacing).astype(np.int64))
+    n_out = np.where(counts == 0, 0, n_out)
+    new_offsets = np.concatenate([[0], np.cumsum(n_out)]).astype(np.int64)
+    poly_of_q = np.repeat(np.arange(L), n_out)
+    k = np.arange(new_offsets[-1]) - new_offsets[poly_of_q]
+    q = gs[first[poly_of_q]] + k * spacing
+    # the link j -> j + 1 holding q, kept inside its own polyline
+    j = np.searchsorted(gs, q, side="right") - 1
+    j = np.clip(j, first[poly_of_q], np.maximum(last[poly_of_q] - 1, first[poly_of_q]))
+    nxt = np.minimum(j + 1, last[poly_of_q])
+    denom = gs[nxt] - gs[j]
+    t = np.divide(q - gs[j], denom, out=np.zeros_like(q), where=denom > 0)[:, None]
+    out = points[j] * (1 - t) + points[nxt] * t
+    return out, new_offsets
+
+
+@dataclass
+class UnitrajPoints:
+    """UniTraj's map points near some agents: for each kept point its polyline and its index `k` in
+    that polyline as UniTraj's full preprocessing would number it, sorted by (polyline, k).
+
+    points: [Q, 3] float64 world; poly: [Q] scene polyline index; k: [Q];
+    n_full: [L] points each scene polyline has in UniTraj's full map (0 for the types it drops);
+    interpolated: [L] bool.
+    """
+
+    points: np.ndarray
+    poly: np.ndarray
+    k: np.ndarray
+    n_full: np.ndarray
+    interpolated: np.ndarray
+
+
+def _segment_distance(a: np.ndarray, b: np.ndarray, foci: np.ndarray) -> np.ndarray:
+    """[N] distance from the nearest of `foci` [n, 2] to each planar segment a[i] -> b[i] ([N, 2])."""
+    ab = b - a
+    ll = np.einsum("ij,ij->i", ab, ab)
+    out = np.full(a.shape[0], np.inf)
+    for f in foci:
+        af = f - a
+        t = np.clip(np.divide(np.einsum("ij,ij->i", af, ab), ll, out=np.zeros_like(ll), where=ll > 0), 0.0, 1.0)
+        out = np.minimum(out, np.hypot(af[:, 0] - t * ab[:, 0], af[:, 1] - t * ab[:, 1]))
+    return out
+
+
+def unitraj_points(scene: Scene, cfg, foci: np.ndarray, reach: float) -> UnitrajPoints:
+    """UniTraj's map points (see the module docstring) within `reach` metres of some point of `foci`
+    [n, 2] — computed only there: a link of raw points farther than `reach` from every focus is never
+    interpolated. The points kept are exactly those of the full map within reach (`reach` = inf: all)."""
+    types = scene.map_types.astype(np.int64)
+    offsets = scene.map_offsets
+    counts = np.diff(offsets)
+    L = counts.shape[0]
+    known = np.isin(types, list(UNITRAJ_MAP_TYPES)) & (counts > 0)
+    interp = known & (np.isin(types, list(_UNITRAJ_ALWAYS_INTERPOLATED))
+                      | (np.isin(types, list(_UNITRAJ_LANES)) & (counts < cfg.max_points)))
+    pts = scene.map_points.astype(np.float64)
+    P = pts.shape[0]
+    poly_of_point = np.repeat(np.arange(L), counts)
+    k_raw = np.arange(P) - offsets[:-1][poly_of_point]
+    d = np.diff(pts[:, :2], axis=0)
+    step = np.hypot(d[:, 0], d[:, 1])
+    same = poly_of_point[1:] == poly_of_point[:-1]
+    step[~same] = 0.0
+    gs = np.concatenate([[0.0], np.cumsum(step)])
+    first, last = offsets[:-1], np.maximum(offsets[1:] - 1, offsets[:-1])
+    length = np.where(counts > 0, gs[last] - gs[np.minimum(first, max(P - 1, 0))], 0.0)
+    sp = float(cfg.point_spacing)
+    n_interp = np.where(counts == 1, 1, np.ceil(length / sp).astype(np.int64))
+    n_full = np.where(interp, n_interp, np.where(known, counts, 0))
+    finite = np.isfinite(reach)
+    if finite and P:
+        point_near = np.full(P, np.inf)
+        for f in foci:
+            point_near = np.minimum(point_near, np.hypot(pts[:, 0] - f[0], pts[:, 1] - f[1]))
+        point_ok = point_near <= reach
+    else:
+        point_ok = np.ones(P, bool)
+    # raw polylines: their own points within reach
+    raw_sel = np.flatnonzero(point_ok & known[poly_of_point] & ~interp[poly_of_point])
+    parts = [(pts[raw_sel], poly_of_point[raw_sel], k_raw[raw_sel])]
+    # one-point interpolated polylines stay one point
+    one = np.flatnonzero(point_ok & interp[poly_of_point] & (counts[poly_of_point] == 1))
+    parts.append((pts[one], poly_of_point[one], np.zeros(one.shape[0], np.int64)))
+    # the other interpolated ones: the k whose arc position falls on a link within reach
+    if finite:
+        # a link is no nearer than its nearer end minus its length: the exact distance only for the rest
+        links = np.flatnonzero(same & interp[poly_of_point[:-1]]
+                               & (np.minimum(point_near[:-1], point_near[1:]) - step <= reach))
+        links = links[_segment_distance(pts[links, :2], pts[links + 1, :2], foci) <= reach]
+    else:
+        links = np.flatnonzero(same & interp[poly_of_point[:-1]])
+    if links.size:
+        lp = poly_of_point[links]
+        s0 = gs[first[lp]]
+        lo = np.maximum(np.floor((gs[links] - s0) / sp).astype(np.int64) - 1, 0)
+        hi = np.minimum(np.ceil((gs[links + 1] - s0) / sp).astype(np.int64) + 1, n_full[lp] - 1)
+        # the k ranges of consecutive links overlap (by the margin): merge them, so no k repeats
+        new = np.ones(links.shape[0], bool)
+        new[1:] = (lp[1:] != lp[:-1]) | (lo[1:] > hi[:-1] + 1)
+        lo = lo[new]
+        hi = np.maximum.reduceat(hi, np.flatnonzero(new))
+        lp = lp[new]
+        n = np.maximum(hi - lo + 1, 0)
+        cand_poly = np.repeat(lp, n)
+        cand_k = np.repeat(lo, n) + (np.arange(n.sum()) - np.repeat(np.cumsum(n) - n, n))
+        q = gs[first[cand_poly]] + cand_k * sp
+        j = np.searchsorted(gs, q, side="right") - 1
+        f0, l0 = first[cand_poly], last[cand_poly]
+        j = np.clip(j, f0, np.maximum(l0 - 1, f0))
+        ok = np.zeros(P, bool)
+        ok[links] = True
+        keep = ok[j]
+        j, q, cand_poly, cand_k = j[keep], q[keep], cand_poly[keep], cand_k[keep]
+        nxt = j + 1
+        denom = gs[nxt] - gs[j]
+        t = np.divide(q - gs[j], denom, out=np.zeros_like(q), where=denom > 0)[:, None]
+        parts.append((pts[j] * (1 - t) + pts[nxt] * t, cand_poly, cand_k))
+    points = np.concatenate([p[0] for p in parts]) if parts else np.zeros((0, 3))
+    poly = np.concatenate([p[1] for p in parts]).astype(np.int64)
+    k = np.concatenate([p[2] for p in parts]).astype(np.int64)
+    order = np.lexsort((k, poly))
+    return UnitrajPoints(points=points[order], poly=poly[order], k=k[order], n_full=n_full,
+                         interpolated=interp)
+
+
+def points_ahead(origins: np.ndarray, center_offset) -> np.ndarray:
+    """[n, 3] agent frames (x, y, heading) -> [n, 2] world points `center_offset` ahead (UniTraj's
+    map centre; its own order of operations, which the selections' equality with UniTraj rests on)."""
+    ax, ay = center_offset
+    c, s = np.cos(origins[:, 2]), np.sin(origins[:, 2])
+    return np.stack([origins[:, 0] + c * ax - s * ay, origins[:, 1] + s * ax + c * ay], axis=1)
+
+
+def _nearest(dist: np.ndarray, k: int) -> np.ndarray:
+    """Indices of the k smallest (stable), returned in increasing index order."""
+    chosen = np.argsort(dist, kind="stable")[:k]
+    chosen.sort()
+    return chosen
+
+
+# --------------------------------------------------------------------------------------------------
+# "box": UniTraj's Wayformer rule
+
+
+def _thin(n: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
+    """Per run of n points: the indices UniTraj keeps, `np.linspace(0, n - 1, k, dtype=int)` when
+    n > k, else all. Returns (run of each kept index, index within the run)."""
+    m = np.minimum(n, k)
+    run = np.repeat(np.arange(n.shape[0]), m)
+    i = np.arange(m.sum()) - np.repeat(np.cumsum(m) - m, m)
+    long = n[run] > k
+    step = np.where(long, (n[run] - 1) / max(k - 1, 1), 1.0)
+    idx = np.where(long, np.floor(i * step), i).astype(np.int64)
+    last = long & (i == k - 1)
+    idx[last] = n[run][last] - 1  # linspace sets its end point exactly
+    return run, idx
+
+
+def select_box(scene: Scene, cfg, origins: np.ndarray) -> tuple[MapSegments, list[np.ndarray]]:
+    """UniTraj's Wayformer map for each agent frame in `origins` [n, 3] (x, y, heading)."""
+    r = float(cfg.map_range)
+    focus = points_ahead(origins, cfg.center_offset)
+    # only the map within reach of some agent's box is computed (the box fits in a circle of r√2)
+    up = unitraj_points(scene, cfg, focus, r * np.sqrt(2.0) + 1e-3)
+    pieces: dict[tuple[int, int, int], int] = {}
+    piece_points: list[np.ndarray] = []
+    piece_types: list[int] = []
+    chosen_per_agent = []
+    ax, ay = cfg.center_offset
+    for origin in origins:
+        local = to_agent_frame(up.points[:, :2], origin)
+        inside = (np.abs(local[:, 0] - ax) < r) & (np.abs(local[:, 1] - ay) < r)
+        pos = np.flatnonzero(inside)
+        if pos.size == 0:
+            chosen_per_agent.append(np.zeros(0, np.int64))
+            continue
+        # a run starts at an inside point whose predecessor in its polyline is not inside
+        new_run = np.ones(pos.shape[0], bool)
+        new_run[1:] = ((up.poly[pos[1:]] != up.poly[pos[:-1]]) | (up.k[pos[1:]] != up.k[pos[:-1]] + 1))
+        starts = pos[new_run]
+        n = np.diff(np.append(np.flatnonzero(new_run), pos.shape[0]))
+        run, idx = _thin(n, cfg.max_points)
+        kept = starts[run] + idx
+        # mean distance of the kept points to the point ahead (UniTraj's ranking)
+        d = np.hypot(local[kept, 0] - ax, local[kept, 1] - ay)
+        m = np.bincount(run, minlength=n.shape[0])
+        mean_d = np.bincount(run, weights=d, minlength=n.shape[0]) / m
+        chosen = _nearest(mean_d, cfg.max_polylines)
+        bounds = np.concatenate([[0], np.cumsum(m)])
+        ids = np.empty(chosen.shape[0], np.int64)
+        for j, c in enumerate(chosen):
+            key = (int(up.poly[starts[c]]), int(up.k[starts[c]]), int(n[c]))
+            g = pieces.get(key)
+            if g is None:
+                g = pieces[key] = len(piece_points)
+                piece_points.append(kept[bounds[c]:bounds[c + 1]])
+                piece_types.append(int(scene.map_types[key[0]]))
+            ids[j] = g
+        chosen_per_agent.append(ids)
+    center = scene_center(scene.map_points[:, :2].astype(np.float64))
+    segs = segments_from_pieces(up.points, piece_points, np.array(piece_types, np.int64), center)
+    return segs, chosen_per_agent
+
+
+# --------------------------------------------------------------------------------------------------
+# "split": UniTraj's MTR rule
+
+
+def split_pieces(points: np.ndarray, offsets: np.ndarray, break_distance: float, max_points: int
+                 ) -> tuple[np.ndarray, np.ndarray]:
+    """Cut polylines where consecutive points are more than `break_distance` apart (planar), and
+    into pieces of at most `max_points`. Returns (piece offsets [G + 1], polyline of each piece [G])."""
+    counts = np.diff(offsets)
+    Q = int(offsets[-1])
+    poly_of_point = np.repeat(np.arange(counts.shape[0]), counts)
+    brk = np.ones(Q, bool)
+    if Q > 1:
+        gap = np.linalg.norm(np.diff(points[:, :2], axis=0), axis=1) > break_distance
+        brk[1:] = gap | (poly_of_point[1:] != poly_of_point[:-1])
+    run_start = np.flatnonzero(brk)
+    run_len = np.diff(np.append(run_start, Q))
+    n_piece = -(-run_len // max_points)
+    piece_run = np.repeat(np.arange(run_start.shape[0]), n_piece)
+    rank = np.arange(piece_run.shape[0]) - np.repeat(np.cumsum(n_piece) - n_piece, n_piece)
+    p_start = run_start[piece_run] + rank * max_points
+    p_end = np.minimum(p_start + max_points, run_start[piece_run] + run_len[piece_run])
+    piece_offsets = np.concatenate([p_start, p_end[-1:]]) if p_start.size else np.zeros(1, np.int64)
+    return piece_offsets.astype(np.int64), poly_of_point[p_start] if p_start.size else np.zeros(0, np.int64)
+
+
+def _pieces_of_points(up: UnitrajPoints, scene: Scene, cfg) -> tuple[np.ndarray, np.ndarray]:
+    """Split-rule piece of every point of `up` as a global sort key (polyline, rank), and whether the
+    piece is complete (all its points are in `up`). [Q] int64, [Q] bool."""
+    P = cfg.max_points
+    Q = up.points.shape[0]
+    rank = np.zeros(Q, np.int64)
+    size = np.zeros(Q, np.int64)
+    lazy = up.interpolated[up.poly]
+    # interpolated polylines (consecutive points <= spacing <= break_distance apart): chunks of P by k
+    rank[lazy] = up.k[lazy] // P
+    size[lazy] = np.minimum(P, up.n_full[up.poly[lazy]] - rank[lazy] * P)
+    # raw polylines: the rule on all their points (cheap: no interpolation)
+    raw_polys = np.unique(up.poly[~lazy])
+    if raw_polys.size:
+        point_idx, offs = gather_segments(scene.map_offsets, raw_polys)
+        piece_offsets, piece_poly = split_pieces(scene.map_points[point_idx].astype(np.float64), offs,
+                                                 cfg.break_distance, P)
+        piece_sizes = np.diff(piece_offsets)
+        first_piece = np.searchsorted(piece_poly, np.arange(raw_polys.shape[0]))
+        raw_q = np.flatnonzero(~lazy)
+        which = np.searchsorted(raw_polys, up.poly[raw_q])
+        g = np.searchsorted(piece_offsets, offs[which] + up.k[raw_q], side="right") - 1
+        rank[raw_q] = g - first_piece[which]
+        size[raw_q] = piece_sizes[g]
+    key = up.poly * (int(up.n_full.max(initial=0)) + 1) + rank
+    _, inv, have = np.unique(key, return_inverse=True, return_counts=True)
+    return key, have[inv] == size
+
+
+def select_split(scene: Scene, cfg, origins: np.ndarray) -> tuple[MapSegments, list[np.ndarray]]:
+    """UniTraj's MTR map for each agent frame in `origins` [n, 3]: the nearest pieces, at any range.
+
+    Exact with a growing search radius rho: a piece's points lie within D = (max_points - 1) x
+    break_distance of each other, so a piece with a point farther than rho + D from the point ahead has
+    its mean farther than rho; once max_polylines complete pieces have their mean within rho, no other
+    piece can be among the nearest."""
+    focus = points_ahead(origins, cfg.center_offset)
+    D = (cfg.max_points - 1) * max(cfg.break_distance, cfg.point_spacing)
+    rho = 2.0 * float(cfg.map_range)
+    lazy_ok = cfg.point_spacing <= cfg.break_distance
+    while True:
+        reach = rho + D if lazy_ok else np.inf
+        up = unitraj_points(scene, cfg, focus, reach)
+        covers_all = up.points.shape[0] == int(up.n_full.sum())
+        key, complete = _pieces_of_points(up, scene, cfg)
+        ukey, start, inv = np.unique(key, return_index=True, return_inverse=True)
+        counts = np.bincount(inv, minlength=ukey.shape[0])
+        full = np.bincount(inv, weights=complete.astype(np.float64), minlength=ukey.shape[0]) > 0
+        mids = np.stack([np.bincount(inv, weights=up.points[:, c], minlength=ukey.shape[0])
+                         / np.maximum(counts, 1) for c in (0, 1)], axis=1)
+        chosen, enough = [], True
+        for f in focus:
+            d = np.hypot(mids[:, 0] - f[0], mids[:, 1] - f[1])
+            d[~full] = np.inf  # an incomplete piece is farther than rho
+            if not covers_all and np.count_nonzero(d <= rho) < cfg.max_polylines:
+                enough = False
+                break
+            c = _nearest(d, cfg.max_polylines)
+            chosen.append(c[np.isfinite(d[c])])
+        if enough:
+            break
+        rho *= 2.0
+    used = np.unique(np.concatenate(chosen)) if chosen else np.zeros(0, np.int64)
+    order = np.argsort(inv, kind="stable")  # points grouped by piece, in (polyline, k) order
+    bounds = np.concatenate([[0], np.cumsum(counts)])
+    pieces = [order[bounds[g]:bounds[g + 1]] for g in used]
+    center = scene_center(scene.map_points[:, :2].astype(np.float64))
+    types = scene.map_types[up.poly[start[used]]].astype(np.int64)
+    segs = segments_from_pieces(up.points, pieces, types, center)
+    return segs, [np.searchsorted(used, c) for c in chosen]
