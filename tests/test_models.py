@@ -2,10 +2,12 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import pytest
 import torch
 
-from tests.helpers.model_builders import DATA, TINY, build, intention_file, replace
+from tests.helpers.model_builders import DATA, TINY, build, intention_file
 from unitraj_awta.data.batch import random_batch
 from unitraj_awta.models import MTR, Prediction, Wayformer, WayformerPolyline
 from unitraj_awta.models.intention_points import FROZEN_SIX_VEHICLE

@@ -2,11 +2,13 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 import torch
 
-from tests.helpers.model_builders import build, intention_file, replace
+from tests.helpers.model_builders import build, intention_file
 from unitraj_awta.data.batch import random_batch
 from unitraj_awta.models import MTR
 from unitraj_awta.models.intention_points import (

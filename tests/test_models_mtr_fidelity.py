@@ -9,6 +9,7 @@ The official figures below were read off MF_aWTA's `MotionTransformer` built fro
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 from pathlib import Path
 
 import pytest
@@ -16,7 +17,7 @@ import torch
 from hydra import compose, initialize_config_dir
 from hydra.utils import instantiate
 
-from tests.helpers.model_builders import build, replace
+from tests.helpers.model_builders import build
 from unitraj_awta.data.batch import random_batch
 from unitraj_awta.models.layers import sine_embedding
 

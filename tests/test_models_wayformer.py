@@ -11,13 +11,15 @@ name; counting all K^2 pairs (i = j included) would scale the figures here by 5/
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import pytest
 import torch
 from hydra import compose, initialize_config_dir
 from hydra.utils import instantiate
 
 from benchmarks.bench_models import mode_spread, real_samples
-from tests.helpers.model_builders import build, replace
+from tests.helpers.model_builders import build
 from tests.helpers.real_data_copies import DATA
 from tests.helpers.real_data_copies import REPO as ROOT
 from unitraj_awta.data.batch import Batch, random_batch

@@ -9,7 +9,6 @@ import torch
 from hydra.utils import instantiate
 from omegaconf import OmegaConf
 
-from unitraj_awta.data.batch import Batch
 from unitraj_awta.models.intention_points import compute_intention_points, save_intention_points
 
 CONF = Path(__file__).resolve().parents[2] / "conf" / "model"
@@ -37,10 +36,3 @@ def intention_file(path: Path, k: int = 64, seed: int = 0) -> Path:
     types = rng.integers(1, 4, size=600)
     save_intention_points(path, compute_intention_points(ends, types, k, seed=seed, n_init=1))
     return path
-
-
-def replace(batch: Batch, **fields) -> Batch:
-    """A copy of the batch with some fields replaced."""
-    out = {name: getattr(batch, name) for name in batch.__dataclass_fields__}
-    out.update(fields)
-    return Batch(**out)

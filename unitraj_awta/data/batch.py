@@ -4,17 +4,38 @@ Shapes: B samples, N agents (index 0 is the agent to predict), Tp past frames (i
 M map polylines (segments), P points per polyline, T future frames. Everything is in the frame of the
 predicted agent at the current time (origin at its position, x along its heading).
 Padding (agents / polylines / points beyond what a sample has) is zero with mask False.
+
+Each field says how `collate_samples` (dataset.py) makes it from the samples' items (`COLLATE`
+metadata): "pad" (arrays zero-padded to the batch's largest shape, then stacked), "stack" (one value
+per sample), "list" (B Python values); the target fields are derived from `agent_future` (`targets`).
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field, fields
 
+import numpy as np
 import torch
 
 from unitraj_awta.geometry import last_valid_index
 
 Tensor = torch.Tensor
+
+#: the metadata key of a field's collation: ("pad" | "stack", numpy dtype) or ("list", None)
+COLLATE = "collate"
+
+
+def _padded(dtype: type) -> Tensor:
+    return field(metadata={COLLATE: ("pad", dtype)})
+
+
+def _stacked(dtype: type) -> Tensor:
+    return field(metadata={COLLATE: ("stack", dtype)})
+
+
+def _listed() -> list[str]:
+    return field(default_factory=list, metadata={COLLATE: ("list", None)})
 
 
 @dataclass
@@ -41,24 +62,24 @@ class Batch:
         scenario_id, track_id: lists of B str.
     """
 
-    agent_feats: Tensor
-    agent_mask: Tensor
-    agent_type: Tensor
-    map_feats: Tensor
-    map_mask: Tensor
-    target: Tensor
-    target_mask: Tensor
-    target_final_idx: Tensor
-    agent_future: Tensor
-    agent_future_mask: Tensor
-    object_type: Tensor
-    trajectory_type: Tensor
-    kalman_difficulty: Tensor
-    mode_label: Tensor
-    origin: Tensor
-    sample_index: Tensor
-    scenario_id: list[str] = field(default_factory=list)
-    track_id: list[str] = field(default_factory=list)
+    agent_feats: Tensor = _padded(np.float32)
+    agent_mask: Tensor = _padded(np.bool_)
+    agent_type: Tensor = _padded(np.int64)
+    map_feats: Tensor = _padded(np.float32)
+    map_mask: Tensor = _padded(np.bool_)
+    target: Tensor = field()  # derived: `targets`
+    target_mask: Tensor = field()
+    target_final_idx: Tensor = field()
+    agent_future: Tensor = _padded(np.float32)
+    agent_future_mask: Tensor = _padded(np.bool_)
+    object_type: Tensor = _stacked(np.int64)
+    trajectory_type: Tensor = _stacked(np.int64)
+    kalman_difficulty: Tensor = _stacked(np.float32)
+    mode_label: Tensor = _stacked(np.int64)
+    origin: Tensor = _stacked(np.float64)
+    sample_index: Tensor = _stacked(np.int64)
+    scenario_id: list[str] = _listed()
+    track_id: list[str] = _listed()
 
     @property
     def batch_size(self) -> int:
@@ -79,21 +100,26 @@ class Batch:
         """[B, M] bool, polyline has any valid point."""
         return self.map_mask.any(-1)
 
+    def map_tensors(self, fn: Callable[[Tensor], Tensor]) -> Batch:
+        """A batch with `fn` applied to every tensor field (the lists as they are)."""
+        return Batch(**{f.name: fn(v) if isinstance(v := getattr(self, f.name), Tensor) else v
+                        for f in fields(self)})
+
     def to(self, device: torch.device | str, non_blocking: bool = False) -> Batch:
         """Move every tensor (floating ones keep their dtype) to `device`."""
-        out = {}
-        for f in fields(self):
-            v = getattr(self, f.name)
-            out[f.name] = v.to(device, non_blocking=non_blocking) if isinstance(v, Tensor) else v
-        return Batch(**out)
+        return self.map_tensors(lambda v: v.to(device, non_blocking=non_blocking))
 
     def pin_memory(self) -> Batch:
         """Called by DataLoader(pin_memory=True) on custom batch types."""
-        out = {}
-        for f in fields(self):
-            v = getattr(self, f.name)
-            out[f.name] = v.pin_memory() if isinstance(v, Tensor) else v
-        return Batch(**out)
+        return self.map_tensors(lambda v: v.pin_memory())
+
+
+def targets(agent_future: Tensor, agent_future_mask: Tensor) -> dict[str, Tensor]:
+    """The derived fields of a `Batch`: target [B, T, 4], target_mask [B, T] (agent 0's future, copies)
+    and target_final_idx [B] from agent_future [B, N, T, 4] and agent_future_mask [B, N, T]."""
+    target_mask = agent_future_mask[:, 0].clone()
+    return {"target": agent_future[:, 0].clone(), "target_mask": target_mask,
+            "target_final_idx": last_valid_index(target_mask)}
 
 
 def random_batch(batch_size: int = 4, num_agents: int = 8, num_polylines: int = 16, num_points: int = 20,

@@ -2,15 +2,16 @@
 
 from __future__ import annotations
 
+from dataclasses import fields
+
 import numpy as np
 import torch
 from torch.utils.data import Dataset
 
-from unitraj_awta.data.batch import Batch
+from unitraj_awta.data.batch import COLLATE, Batch, targets
 from unitraj_awta.data.cache import CacheReader
 from unitraj_awta.data.features import FeatureConfig, agent_features, map_features
 from unitraj_awta.data.samples import SampleConfig
-from unitraj_awta.geometry import last_valid_index
 
 
 class SampleDataset(Dataset):
@@ -69,24 +70,18 @@ def _pad(arrays: list[np.ndarray], dtype) -> torch.Tensor:
 
 
 def collate_samples(items: list[dict]) -> Batch:
-    """Pad a list of `SampleDataset` items to the batch's largest N / M / P and build a `Batch`."""
-    agent_future = _pad([it["agent_future"] for it in items], np.float32)
-    agent_future_mask = _pad([it["agent_future_mask"] for it in items], np.bool_)
-    target_mask = agent_future_mask[:, 0]
-    final_idx = last_valid_index(target_mask)
-    return Batch(
-        agent_feats=_pad([it["agent_feats"] for it in items], np.float32),
-        agent_mask=_pad([it["agent_mask"] for it in items], np.bool_),
-        agent_type=_pad([it["agent_type"] for it in items], np.int64),
-        map_feats=_pad([it["map_feats"] for it in items], np.float32),
-        map_mask=_pad([it["map_mask"] for it in items], np.bool_),
-        target=agent_future[:, 0].clone(), target_mask=target_mask.clone(), target_final_idx=final_idx,
-        agent_future=agent_future, agent_future_mask=agent_future_mask,
-        object_type=torch.tensor([it["object_type"] for it in items], dtype=torch.long),
-        trajectory_type=torch.tensor([it["trajectory_type"] for it in items], dtype=torch.long),
-        kalman_difficulty=torch.tensor([it["kalman_difficulty"] for it in items], dtype=torch.float32),
-        mode_label=torch.tensor([it["mode_label"] for it in items], dtype=torch.long),
-        origin=torch.tensor(np.stack([it["origin"] for it in items]), dtype=torch.float64),
-        sample_index=torch.tensor([it["sample_index"] for it in items], dtype=torch.long),
-        scenario_id=[it["scenario_id"] for it in items], track_id=[it["track_id"] for it in items],
-    )
+    """Pad a list of `SampleDataset` items to the batch's largest N / M / P and build a `Batch`, each
+    field as its `COLLATE` metadata says, the target fields from `agent_future`."""
+    values: dict = {}
+    for f in fields(Batch):
+        if COLLATE not in f.metadata:
+            continue
+        how, dtype = f.metadata[COLLATE]
+        column = [it[f.name] for it in items]
+        if how == "pad":
+            values[f.name] = _pad(column, dtype)
+        elif how == "stack":
+            values[f.name] = torch.from_numpy(np.asarray(column, dtype))
+        else:
+            values[f.name] = column
+    return Batch(**values, **targets(values["agent_future"], values["agent_future_mask"]))
