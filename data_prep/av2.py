@@ -27,7 +27,15 @@ from av2.map.lane_segment import LaneMarkType, LaneType
 from av2.map.map_api import ArgoverseStaticMap
 
 from data_prep.source import NOTE_PREFIX, DirectorySource, Failure
-from unitraj_awta.scene import ObjectType, PolylineType, Scene, SceneError, TrackRole, close_polygon
+from unitraj_awta.scene import (
+    ObjectType,
+    PolylineType,
+    Scene,
+    SceneError,
+    TrackRole,
+    close_polygon,
+    map_fields,
+)
 
 #: AV2's official current frame: 50 observed steps (5 s) then 60 to predict (6 s), 110 in all.
 AV2_CURRENT_INDEX = 49
@@ -274,9 +282,6 @@ def _scene_from_av2(scenario_parquet, map_json, centerlines) -> Scene:
         polylines, types, map_ids = _map_polylines(map_json, centerlines)
     except (TypeError, AttributeError, KeyError, ValueError) as e:
         raise SceneError(f"scene {sid!r} (av2): {_map_json_problem(map_json) or f'unreadable map: {e!r}'}") from None
-    offsets = np.zeros(len(polylines) + 1, np.int64)
-    offsets[1:] = np.cumsum([len(p) for p in polylines])
-    map_points = (np.concatenate(polylines, 0) if polylines else np.zeros((0, 3))).astype(np.float32)
 
     meta = {"city": str(cols["city"]), "focal_track_id": str(cols["focal_track_id"]),
             "start_timestamp_ns": float(ts_ns[0])}
@@ -302,10 +307,7 @@ def _scene_from_av2(scenario_parquet, map_json, centerlines) -> Scene:
         velocities=velocities,
         sizes=sizes.astype(np.float32),
         valid=valid,
-        map_points=map_points,
-        map_offsets=offsets,
-        map_types=np.asarray(types, np.int8),
-        map_ids=np.asarray(map_ids, np.int64),
+        **map_fields(polylines, types, map_ids),
         meta=meta,
     ).validate()
 

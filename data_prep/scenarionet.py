@@ -27,6 +27,7 @@ from unitraj_awta.scene import (
     SignalState,
     TrackRole,
     close_polygon,
+    map_fields,
 )
 
 SUMMARY_FILE = "dataset_summary.pkl"
@@ -253,9 +254,6 @@ def scene_from_scenarionet(sd: dict) -> Scene:
         sig_lanes, sig_states, sig_points = _signals(sd.get("dynamic_map_states") or {}, T)
     except SceneError as e:
         raise SceneError(f"scene {sid!r} (scenarionet): {e}") from None
-    offsets = np.zeros(len(polylines) + 1, np.int64)
-    offsets[1:] = np.cumsum([len(p) for p in polylines])
-    map_points = (np.concatenate(polylines, 0) if polylines else np.zeros((0, 3))).astype(np.float32)
 
     out_meta = {"dataset": dataset, "version": str(sd.get("version", ""))}
     if skipped:
@@ -271,10 +269,7 @@ def scene_from_scenarionet(sd: dict) -> Scene:
         role=role,
         is_sdc=is_sdc,
         to_predict=to_predict,
-        map_points=map_points,
-        map_offsets=offsets,
-        map_types=np.asarray(types, np.int8),
-        map_ids=np.asarray(ids, np.int64),
+        **map_fields(polylines, types, ids),
         signal_lane_ids=sig_lanes,
         signal_states=sig_states if len(sig_lanes) else None,
         signal_points=sig_points if len(sig_lanes) else None,

@@ -186,8 +186,8 @@ def scene_to_womd_proto(scene: Scene):
     """The scene as a `waymo.open_dataset.Scenario` proto (invalid states hold -1, as in WOMD)."""
     from waymo_open_dataset.protos import scenario_pb2
 
-    from data_prep.womd import LANE_TYPES as W_LANES
-    from data_prep.womd import ROAD_LINE_TYPES as W_LINES
+    from data_prep.womd_proto import LANE_TYPES as W_LANES
+    from data_prep.womd_proto import ROAD_LINE_TYPES as W_LINES
 
     lane_enum = {int(v): k for k, v in W_LANES.items()}
     line_enum = {int(v): k for k, v in W_LINES.items()}

@@ -1,6 +1,6 @@
 """The readers' fast paths give exactly (bit for bit) the `Scene` of their per-message reference paths.
 
-WOMD: the wire-format decoder (`data_prep.protowire`) against `_scene_from_womd_proto_reference`, on
+WOMD: the wire-format decoder (`data_prep.womd_wire`) against `scene_from_womd_proto_reference`, on
 the real sample scenario and on exported synthetic scenes, also with fields omitted (what proto3
 writers do with zeros), explicit zeros, fields out of order or repeated, merged messages, and on
 layouts the fast path hands to the reference (which must then still give the same scene).
@@ -17,7 +17,7 @@ import pytest
 from google.protobuf.message import DecodeError
 from waymo_open_dataset.protos import map_pb2, scenario_pb2
 
-from data_prep import womd
+from data_prep import womd, womd_proto, womd_wire
 from data_prep.protowire import WireUnsupported
 from data_prep.synthetic import generate_scene
 from data_prep.tfrecord import read_record_at
@@ -25,7 +25,7 @@ from data_prep.writers import scene_to_womd_proto, write_womd_tfrecord
 from unitraj_awta.scene import Scene
 
 SAMPLE = "/work/shared/data/womd/motion_data_one_scenario.tfrecord"
-STATE_FIELDS = womd._STATE_FIELDS
+STATE_FIELDS = womd_proto.STATE_FIELDS
 
 
 def assert_same_scene(a: Scene, b: Scene) -> None:
@@ -44,12 +44,12 @@ def assert_same_scene(a: Scene, b: Scene) -> None:
 
 
 def reference(payload: bytes) -> Scene:
-    return womd._scene_from_womd_proto_reference(scenario_pb2.Scenario.FromString(payload))
+    return womd.scene_from_womd_proto_reference(scenario_pb2.Scenario.FromString(payload))
 
 
 def check_fast(payload: bytes) -> Scene:
     """The fast path handles `payload` itself (no fallback) and agrees with the reference."""
-    womd._decode_hot(payload, womd._fast_scenario_class().FromString(payload))  # raises if it would fall back
+    womd_wire.decode_hot(payload, womd_wire.fast_scenario_class().FromString(payload))  # raises if it would fall back
     scene = womd.scene_from_womd_bytes(payload)
     assert_same_scene(scene, reference(payload))
     return scene
@@ -58,7 +58,7 @@ def check_fast(payload: bytes) -> Scene:
 def check_fallback(payload: bytes) -> Scene:
     """The fast path hands `payload` to the reference path, and the result is the reference's."""
     with pytest.raises(WireUnsupported):
-        womd._decode_hot(payload, womd._fast_scenario_class().FromString(payload))
+        womd_wire.decode_hot(payload, womd_wire.fast_scenario_class().FromString(payload))
     scene = womd.scene_from_womd_bytes(payload)
     assert_same_scene(scene, reference(payload))
     return scene
@@ -127,9 +127,9 @@ def test_womd_omitted_and_zero_fields():
                     s.valid = False
         for feature in sc.map_features:
             kind = feature.WhichOneof("feature_data")
-            if kind not in womd._GEOMETRY_FIELDS:
+            if kind not in womd_proto.GEOMETRY_FIELDS:
                 continue
-            points = getattr(getattr(feature, kind), womd._GEOMETRY_FIELDS[kind])
+            points = getattr(getattr(feature, kind), womd_proto.GEOMETRY_FIELDS[kind])
             mode = (k + feature.id) % 4  # whole features without z (a 2D map), mixed, untouched
             for p in points:
                 if mode == 0 or (mode == 1 and rng.random() < 0.5):
@@ -147,7 +147,7 @@ def test_womd_states_out_of_order_repeated_and_long():
     """Hand-encoded states: fields in reverse order, a field twice (the last one wins), a state made
     of three merged encodings (longer than 127 bytes: a two-byte length), an empty state."""
     sc = synthetic_protos(1, seed=21)[0]
-    fast = womd._fast_scenario_class().FromString(sc.SerializeToString())
+    fast = womd_wire.fast_scenario_class().FromString(sc.SerializeToString())
     State = scenario_pb2.ObjectState
     reverse = b"".join(State(**{name: float(i + 1) if name != "valid" else True}).SerializeToString()
                        for i, name in reversed(list(enumerate(STATE_FIELDS))))
@@ -172,7 +172,7 @@ def test_womd_merged_map_feature():
     lane2 = map_pb2.LaneCenter(speed_limit_mph=25, polyline=[map_pb2.MapPoint(x=6, y=7, z=8)], entry_lanes=[1, 2])
     feature = (map_pb2.MapFeature(id=987654).SerializeToString() + _field(3, lane1.SerializeToString())
                + _field(3, lane2.SerializeToString()))
-    payload = sc.SerializeToString() + _field(womd._FEATURES_NO, feature)
+    payload = sc.SerializeToString() + _field(womd_wire._FEATURES_NO, feature)
     scene = check_fast(payload)
     i = int(np.flatnonzero(scene.map_ids == 987654)[0])
     np.testing.assert_array_equal(scene.polyline(i), np.array([[1, 2, 3], [4, 5, 0], [6, 7, 8]], np.float32))
@@ -187,9 +187,9 @@ def test_womd_layouts_left_to_the_reference(case):
         line = map_pb2.RoadLine(type=1, polyline=[map_pb2.MapPoint(x=5, y=5, z=5)] * 2)
         feature = (map_pb2.MapFeature(id=55555).SerializeToString() + _field(3, lane.SerializeToString())
                    + _field(4, line.SerializeToString()))
-        payload += _field(womd._FEATURES_NO, feature)
+        payload += _field(womd_wire._FEATURES_NO, feature)
     else:
-        fast = womd._fast_scenario_class().FromString(payload)
+        fast = womd_wire.fast_scenario_class().FromString(payload)
         extra = _field(15, b"xyz") if case == "unknown_state_field" else b"\x10\x05"  # center_x as a varint
         fast.tracks[2].states[4] = bytes(fast.tracks[2].states[4]) + extra
         payload = fast.SerializeToString()
@@ -201,11 +201,11 @@ def test_womd_layouts_left_to_the_reference(case):
 
 def test_womd_malformed_state_is_a_decode_error_as_before():
     sc = synthetic_protos(1, seed=51)[0]
-    fast = womd._fast_scenario_class().FromString(sc.SerializeToString())
+    fast = womd_wire.fast_scenario_class().FromString(sc.SerializeToString())
     fast.tracks[0].states[3] = bytes(fast.tracks[0].states[3])[:-3]  # a value cut short
     payload = fast.SerializeToString()
     with pytest.raises(WireUnsupported):
-        womd._decode_hot(payload, womd._fast_scenario_class().FromString(payload))
+        womd_wire.decode_hot(payload, womd_wire.fast_scenario_class().FromString(payload))
     with pytest.raises(DecodeError):
         scenario_pb2.Scenario.FromString(payload)
     with pytest.raises(DecodeError):
@@ -215,7 +215,7 @@ def test_womd_malformed_state_is_a_decode_error_as_before():
 def test_womd_many_layouts_in_one_group():
     """More distinct layouts of one entry length than the decoder vectorises (entry-by-entry path)."""
     sc = synthetic_protos(1, seed=61)[0]
-    fast = womd._fast_scenario_class().FromString(sc.SerializeToString())
+    fast = womd_wire.fast_scenario_class().FromString(sc.SerializeToString())
     State = scenario_pb2.ObjectState
     names = STATE_FIELDS[3:9]  # six 5-byte float fields: states with three of them all have 15 bytes
     k = 0

@@ -233,6 +233,14 @@ def polylines_to_arrays(polylines: list[np.ndarray]) -> tuple[np.ndarray, np.nda
     return points.astype(np.float32), offsets
 
 
+def map_fields(polylines: list[np.ndarray], types, ids) -> dict[str, np.ndarray]:
+    """The map fields of a `Scene` from a reader's polylines ([n_i, 2|3] each) and their types and ids:
+    map_points [P, 3] float32, map_offsets [L + 1] int64, map_types [L] int8, map_ids [L] int64."""
+    points, offsets = polylines_to_arrays(polylines)
+    return {"map_points": points, "map_offsets": offsets, "map_types": np.asarray(types, np.int8).reshape(-1),
+            "map_ids": np.asarray(ids, np.int64).reshape(-1)}
+
+
 def close_polygon(poly: np.ndarray) -> np.ndarray:
     """[n, D] polygon with its first point repeated at the end (unless it already is, or n < 2)."""
     if len(poly) >= 2 and not np.array_equal(poly[0], poly[-1]):
