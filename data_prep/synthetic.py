@@ -12,117 +12,34 @@ Deterministic: scene `i` of seed `s` comes from `np.random.default_rng([s, i])` 
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Iterator
 from dataclasses import dataclass
 
 import numpy as np
 
 from data_prep.source import Failure, SceneSource
+from data_prep.synthetic_roads import (
+    ARM_LENGTH,
+    LANE_WIDTH,
+    Junction,
+    clutter_feature,
+    densify,
+    junction_map,
+    left_normal,
+    tangents,
+)
 from unitraj_awta.geometry import wrap_angle
-from unitraj_awta.scene import ObjectType, PolylineType, Scene, TrackRole, polylines_to_arrays
+from unitraj_awta.scene import ObjectType, Scene, TrackRole, map_fields
 
 DT = 0.1
 NUM_FRAMES = 81  # 21 past (incl. current) + 60 future
 CURRENT = 20
-LANE_WIDTH = 3.5
-INNER_RADIUS = 12.0  # where arms meet the junction
-ARM_LENGTH = 90.0
 BRANCH_PROBS = (0.6, 0.25, 0.1, 0.05)  # by rank: straight, right, left, U-turn
 SPEED_PROFILES = ("constant", "accelerate", "brake")
 SPEED_PROFILE_PROBS = (0.6, 0.25, 0.15)
 SIZES = {ObjectType.VEHICLE: (4.6, 1.9, 1.6), ObjectType.PEDESTRIAN: (0.6, 0.6, 1.7),
          ObjectType.CYCLIST: (1.8, 0.7, 1.7)}
-
-
-
-
-def _left(d: np.ndarray) -> np.ndarray:
-    return np.stack([-d[..., 1], d[..., 0]], axis=-1)
-
-
-def _arc(start: np.ndarray, heading: float, curvature: float, length: float, step: float = 1.0) -> np.ndarray:
-    """[n, 2] points of a constant-curvature curve."""
-    s = np.arange(0.0, length + 1e-9, step)
-    th = heading + curvature * s
-    if abs(curvature) < 1e-9:
-        xy = start + np.stack([np.cos(heading) * s, np.sin(heading) * s], -1)
-    else:
-        xy = start + np.stack([(np.sin(th) - np.sin(heading)) / curvature,
-                               -(np.cos(th) - np.cos(heading)) / curvature], -1)
-    return xy
-
-
-def _tangents(xy: np.ndarray) -> np.ndarray:
-    d = np.gradient(xy, axis=0)
-    return d / np.maximum(np.linalg.norm(d, axis=-1, keepdims=True), 1e-9)
-
-
-def _bezier(p0, d0, p3, d3, n: int = 40, h: float | None = None) -> np.ndarray:
-    if h is None:
-        h = 0.45 * float(np.linalg.norm(p3 - p0)) + 1.0
-    p1, p2 = p0 + h * d0, p3 - h * d3
-    t = np.linspace(0.0, 1.0, n)[:, None]
-    return ((1 - t) ** 3) * p0 + 3 * ((1 - t) ** 2) * t * p1 + 3 * (1 - t) * t ** 2 * p2 + t ** 3 * p3
-
-
-class _Junction:
-    """Lanes of one junction in its local frame: per arm an incoming and an outgoing lane."""
-
-    def __init__(self, rng: np.random.Generator, kind: str):
-        if kind == "cross":
-            angles = np.array([0.0, 0.5, 1.0, 1.5]) * np.pi + rng.uniform(-0.15, 0.15, 4)
-        elif kind == "tee":
-            angles = np.array([0.0, 0.5, 1.0]) * np.pi + rng.uniform(-0.15, 0.15, 3)
-        else:  # fork: one road splitting into two curved roads
-            angles = np.array([np.pi, rng.uniform(0.25, 0.45), -rng.uniform(0.25, 0.45)])
-        curv = rng.uniform(-1 / 120, 1 / 120, len(angles)) if kind != "cross" else np.zeros(len(angles))
-        self.kind = kind
-        self.angles = angles
-        self.centerlines, self.incoming, self.outgoing = [], [], []
-        for th, k in zip(angles, curv):
-            u = np.array([np.cos(th), np.sin(th)])
-            c = _arc(INNER_RADIUS * u, th, k, ARM_LENGTH)
-            n = _left(_tangents(c))
-            self.centerlines.append(c)
-            self.incoming.append((c + n * LANE_WIDTH / 2)[::-1])  # drives towards the centre
-            self.outgoing.append(c - n * LANE_WIDTH / 2)
-
-    def branches(self, arm: int) -> list[tuple[int, np.ndarray]]:
-        """(rank, connector polyline) of each branch from `arm`'s incoming lane, ranked
-        straight, right, left, U-turn (only those the junction has)."""
-        inc = self.incoming[arm]
-        p0, d0 = inc[-1], _tangents(inc)[-1]
-        heading_in = np.arctan2(d0[1], d0[0])
-        options = []
-        for j, out in enumerate(self.outgoing):
-            d3 = _tangents(out)[0]
-            turn = wrap_angle(np.arctan2(d3[1], d3[0]) - heading_in)
-            if j == arm:
-                kind = 3
-            elif abs(turn) < np.pi / 4:
-                kind = 0
-            elif turn < 0:
-                kind = 1
-            else:
-                kind = 2
-            if kind == 3 and self.kind != "cross":
-                continue
-            h = 9.0 if kind == 3 else None
-            options.append((kind, j, _bezier(p0, d0, out[0], d3, h=h)))
-        options.sort(key=lambda o: o[0])
-        return [(rank, np.concatenate([inc, conn[1:-1], self.outgoing[j]]))
-                for rank, (_, j, conn) in enumerate(options)]
-
-
-def _densify(path: np.ndarray, step: float = 0.25) -> tuple[np.ndarray, np.ndarray]:
-    seg = np.linalg.norm(np.diff(path, axis=0), axis=1)
-    s = np.concatenate([[0.0], np.cumsum(seg)])
-    keep = np.concatenate([[True], seg > 1e-6])
-    s, path = s[keep], path[keep]
-    grid = np.arange(0.0, s[-1], step)
-    return np.stack([np.interp(grid, s, path[:, 0]), np.interp(grid, s, path[:, 1])], -1), grid
-
-
 NOMINAL_ACCEL = {"accelerate": 1.5, "brake": 2.5}  # centres of the drawn accelerations (m/s^2)
 
 
@@ -150,15 +67,15 @@ def _speed_profile(profile: str, v0: float, a: float) -> np.ndarray:
 
 def _follow(path: np.ndarray, s_cur: float, v: np.ndarray, lateral: float):
     """Noise-free positions [F, 2] and headings [F] of an agent at speeds `v` [F] along `path`."""
-    dense, grid = _densify(path)
+    dense, grid = densify(path)
     s = s_cur + np.concatenate([[0.0], np.cumsum(v[1:] * DT)]) - np.sum(v[1:CURRENT + 1] * DT)
     s = np.clip(s, 0.0, grid[-1])
     xy = np.stack([np.interp(s, grid, dense[:, 0]), np.interp(s, grid, dense[:, 1])], -1)
-    tang = _tangents(dense)
+    tang = tangents(dense)
     tx, ty = np.interp(s, grid, tang[:, 0]), np.interp(s, grid, tang[:, 1])
     heading = np.arctan2(ty, tx)
     d = np.stack([np.cos(heading), np.sin(heading)], -1)
-    return xy + _left(d) * lateral, heading, d
+    return xy + left_normal(d) * lateral, heading, d
 
 
 def _drive(rng, path: np.ndarray, s_cur: float, profile: str, v0: float, lateral: float):
@@ -187,8 +104,8 @@ class Futures:
     profile: np.ndarray
 
 
-def _alternatives(branches: list, s_cur: float, v0: float, lateral: float) -> tuple[list, list, list, list]:
-    """Local-frame future positions, probabilities, branch ranks and profiles of every alternative.
+def _alternatives(branches: list, s_cur: float, v0: float, lateral: float) -> Futures:
+    """`Futures` (in the junction's frame) of every branch x profile of an agent at `s_cur` on its lane.
     Draws nothing: the scene's random stream is the same whether the alternatives are made or not."""
     probs = np.array(BRANCH_PROBS[:len(branches)])
     probs = probs / probs.sum()
@@ -200,7 +117,24 @@ def _alternatives(branches: list, s_cur: float, v0: float, lateral: float) -> tu
             prob.append(probs[rank] * SPEED_PROFILE_PROBS[j])
             branch.append(rank)
             profile.append(j)
-    return xy, prob, branch, profile
+    return Futures(xy=np.stack(xy), prob=np.array(prob), branch=np.array(branch), profile=np.array(profile))
+
+
+@dataclass
+class _Track:
+    """One generated track in the junction's frame, over the scene's F = NUM_FRAMES frames.
+
+    xy: [F, 2]; heading: [F]; velocity: [F, 2]; valid: [F] bool; mode_label: the branch rank of a
+    mover, -1 otherwise.
+    """
+
+    object_type: ObjectType
+    xy: np.ndarray
+    heading: np.ndarray
+    velocity: np.ndarray
+    valid: np.ndarray
+    to_predict: bool = False
+    mode_label: int = -1
 
 
 def generate_scene(rng: np.random.Generator, index: int, dense: bool = False, seed: int = 0) -> Scene:
@@ -216,137 +150,126 @@ def scene_futures(seed: int, index: int, dense: bool = False) -> dict[str, Futur
 
 
 def _generate(rng: np.random.Generator, index: int, dense: bool, seed: int) -> tuple[Scene, dict[str, Futures]]:
+    """The scene and its movers' futures, drawn in this order: junction, movers, crossing pedestrians,
+    (dense: parked agents, then extra map features), world pose."""
     kind = ("cross", "tee", "fork")[int(rng.choice(3, p=[0.5, 0.3, 0.2]))]
-    junction = _Junction(rng, kind)
-    F = NUM_FRAMES
-    tracks = []  # (type, xy[F,2], heading[F], vel[F,2], valid[F], to_predict, mode_label)
-    alternatives = []  # (track index, _alternatives(...)) of the movers
-
-    n_movers = int(rng.integers(2, 7))
-    for m in range(n_movers):
-        arm = int(rng.integers(len(junction.angles)))
-        if kind == "fork" and rng.random() < 0.7:
-            arm = 0  # most traffic comes up the stem of the fork
-        branches = junction.branches(arm)
-        probs = np.array(BRANCH_PROBS[:len(branches)])
-        rank = int(rng.choice(len(branches), p=probs / probs.sum()))
-        path = branches[rank][1]
-        otype = ObjectType.CYCLIST if rng.random() < 0.15 else ObjectType.VEHICLE
-        v0 = rng.uniform(4.0, 6.0) if otype == ObjectType.CYCLIST else rng.uniform(7.0, 13.0)
-        profile = SPEED_PROFILES[int(rng.choice(3, p=SPEED_PROFILE_PROBS))]
-        dist_to_junction = rng.uniform(4.0, 30.0) + 18.0 * (m % 2)
-        s_cur = ARM_LENGTH - dist_to_junction
-        lateral = rng.normal(0.0, 0.15)
-        alternatives.append((len(tracks), _alternatives(branches, s_cur, v0, lateral)))
-        xy, hd, vel = _drive(rng, path, s_cur, profile, v0, lateral)
-        valid = np.ones(F, bool)
-        if m > 0 and rng.random() < 0.3:  # some context tracks start late or end early
-            if rng.random() < 0.5:
-                valid[: int(rng.integers(1, CURRENT))] = False
-            else:
-                valid[int(rng.integers(CURRENT + 20, F)):] = False
-        tracks.append((otype, xy, hd, vel, valid, True, rank))
-
-    for _ in range(int(rng.integers(0, 3))):  # pedestrians crossing an arm
-        arm = int(rng.integers(len(junction.angles)))
-        c = junction.centerlines[arm][3]
-        n = _left(_tangents(junction.centerlines[arm])[3])
-        side = 1.0 if rng.random() < 0.5 else -1.0
-        start = c + side * n * (LANE_WIDTH + 1.5)
-        speed = rng.uniform(1.0, 1.6)
-        t = (np.arange(F) - rng.integers(0, CURRENT)) * DT
-        xy = start - side * n * speed * np.clip(t, 0, None)[:, None] + rng.normal(0, 0.02, (F, 2))
-        hd = np.full(F, np.arctan2(-side * n[1], -side * n[0]))
-        vel = np.where((t > 0)[:, None], -side * n * speed, 0.0)
-        tracks.append((ObjectType.PEDESTRIAN, xy, hd, vel, np.ones(F, bool), False, -1))
-
-    polylines, types = [], []
-    for arm, c in enumerate(junction.centerlines):
-        n = _left(_tangents(c))
-        polylines += [junction.incoming[arm], junction.outgoing[arm], c,
-                      c + n * LANE_WIDTH, c - n * LANE_WIDTH]
-        types += [PolylineType.LANE_SURFACE_STREET, PolylineType.LANE_SURFACE_STREET,
-                  PolylineType.ROAD_LINE_SOLID_DOUBLE_YELLOW, PolylineType.ROAD_EDGE_BOUNDARY,
-                  PolylineType.ROAD_EDGE_BOUNDARY]
-        for _, path in junction.branches(arm):  # connectors only (the arms are already there)
-            k0, k1 = len(junction.incoming[arm]) - 1, len(path) - len(junction.outgoing[0]) + 1
-            polylines.append(path[k0:k1])
-            types.append(PolylineType.LANE_SURFACE_STREET)
-        # crosswalk across the arm just outside the junction
-        p, q = c[1], c[4]
-        nn = n[1] * (LANE_WIDTH + 0.5)
-        polylines.append(np.stack([p + nn, q + nn, q - nn, p - nn, p + nn]))
-        types.append(PolylineType.CROSSWALK)
-        if kind == "tee" and arm == 1:
-            polylines.append(junction.incoming[arm][-1:] + n[0] * LANE_WIDTH)
-            types.append(PolylineType.STOP_SIGN)
-
+    junction = Junction(rng, kind)
+    tracks: list[_Track] = []
+    futures: dict[int, Futures] = {}  # track index -> futures, in the junction's frame
+    for m in range(int(rng.integers(2, 7))):
+        track, futures[len(tracks)] = _mover(rng, junction, first=m == 0, far=m % 2 == 1)
+        tracks.append(track)
+    tracks += [_crossing_pedestrian(rng, junction) for _ in range(int(rng.integers(0, 3)))]
+    polylines, types = junction_map(junction)
     if dense:
-        for _ in range(70):  # parked cars along the road edges and pedestrians on the sidewalks
-            arm = int(rng.integers(len(junction.angles)))
-            c = junction.centerlines[arm]
-            i = int(rng.integers(10, len(c) - 1))
-            n = _left(_tangents(c))[i]
-            ped = rng.random() < 0.4
-            pos = c[i] + n * (LANE_WIDTH + (2.5 if ped else 1.2)) * (1 if rng.random() < 0.5 else -1)
-            xy = np.repeat(pos[None], F, 0) + rng.normal(0, 0.02, (F, 2))
-            hd = np.full(F, np.arctan2(*_tangents(c)[i][::-1]))
-            valid = np.ones(F, bool)
-            valid[: int(rng.integers(0, 40))] = False
-            tracks.append((ObjectType.PEDESTRIAN if ped else ObjectType.VEHICLE, xy, hd,
-                           np.zeros((F, 2)), valid, False, -1))
-        for _ in range(250):  # driveways, short road lines, speed bumps
-            arm = int(rng.integers(len(junction.angles)))
-            c = junction.centerlines[arm]
-            i = int(rng.integers(5, len(c) - 6))
-            n = _left(_tangents(c))[i]
-            side = 1 if rng.random() < 0.5 else -1
-            a = c[i] + side * n * LANE_WIDTH
-            polylines.append(np.stack([a, a + side * n * 6.0, c[i + 4] + side * n * (LANE_WIDTH + 6.0)]))
-            types.append([PolylineType.DRIVEWAY, PolylineType.ROAD_LINE_BROKEN_SINGLE_WHITE,
-                          PolylineType.SPEED_BUMP][int(rng.integers(3))])
-
+        tracks += [_parked_agent(rng, junction) for _ in range(70)]
+        for _ in range(250):
+            polyline, ptype = clutter_feature(rng, junction)
+            polylines.append(polyline)
+            types.append(ptype)
     # random world pose, so nothing is aligned with the axes
     yaw = rng.uniform(-np.pi, np.pi)
     shift = rng.uniform(-2000, 2000, 2)
     R = np.array([[np.cos(yaw), -np.sin(yaw)], [np.sin(yaw), np.cos(yaw)]])
-    A = len(tracks)
+    scene = _scene(f"synthetic-{seed}-{index:07d}", kind, tracks, polylines, types, yaw, R, shift)
+    return scene, {str(a): dataclasses.replace(f, xy=f.xy @ R.T + shift) for a, f in futures.items()}
+
+
+def _mover(rng: np.random.Generator, junction: Junction, first: bool, far: bool) -> tuple[_Track, Futures]:
+    """A vehicle or cyclist coming up an arm to the junction, with a drawn branch and speed profile, and
+    the futures it could have had. `far`: starts 18 m farther back; the `first` one is always valid."""
+    arm = int(rng.integers(len(junction.angles)))
+    if junction.kind == "fork" and rng.random() < 0.7:
+        arm = 0  # most traffic comes up the stem of the fork
+    branches = junction.branches(arm)
+    probs = np.array(BRANCH_PROBS[:len(branches)])
+    rank = int(rng.choice(len(branches), p=probs / probs.sum()))
+    path = branches[rank][1]
+    otype = ObjectType.CYCLIST if rng.random() < 0.15 else ObjectType.VEHICLE
+    v0 = rng.uniform(4.0, 6.0) if otype == ObjectType.CYCLIST else rng.uniform(7.0, 13.0)
+    profile = SPEED_PROFILES[int(rng.choice(3, p=SPEED_PROFILE_PROBS))]
+    dist_to_junction = rng.uniform(4.0, 30.0) + 18.0 * far
+    s_cur = ARM_LENGTH - dist_to_junction
+    lateral = rng.normal(0.0, 0.15)
+    futures = _alternatives(branches, s_cur, v0, lateral)
+    xy, heading, velocity = _drive(rng, path, s_cur, profile, v0, lateral)
+    valid = np.ones(NUM_FRAMES, bool)
+    if not first and rng.random() < 0.3:  # some context tracks start late or end early
+        if rng.random() < 0.5:
+            valid[: int(rng.integers(1, CURRENT))] = False
+        else:
+            valid[int(rng.integers(CURRENT + 20, NUM_FRAMES)):] = False
+    return _Track(otype, xy, heading, velocity, valid, to_predict=True, mode_label=rank), futures
+
+
+def _crossing_pedestrian(rng: np.random.Generator, junction: Junction) -> _Track:
+    """A pedestrian walking across an arm near the junction, starting at a drawn frame of the history."""
+    F = NUM_FRAMES
+    arm = int(rng.integers(len(junction.angles)))
+    c = junction.centerlines[arm][3]
+    n = left_normal(tangents(junction.centerlines[arm])[3])
+    side = 1.0 if rng.random() < 0.5 else -1.0
+    start = c + side * n * (LANE_WIDTH + 1.5)
+    speed = rng.uniform(1.0, 1.6)
+    t = (np.arange(F) - rng.integers(0, CURRENT)) * DT
+    xy = start - side * n * speed * np.clip(t, 0, None)[:, None] + rng.normal(0, 0.02, (F, 2))
+    heading = np.full(F, np.arctan2(-side * n[1], -side * n[0]))
+    velocity = np.where((t > 0)[:, None], -side * n * speed, 0.0)
+    return _Track(ObjectType.PEDESTRIAN, xy, heading, velocity, np.ones(F, bool))
+
+
+def _parked_agent(rng: np.random.Generator, junction: Junction) -> _Track:
+    """A parked car along a road edge or a pedestrian standing on a sidewalk (dense scenes)."""
+    F = NUM_FRAMES
+    arm = int(rng.integers(len(junction.angles)))
+    c = junction.centerlines[arm]
+    i = int(rng.integers(10, len(c) - 1))
+    n = left_normal(tangents(c))[i]
+    ped = rng.random() < 0.4
+    pos = c[i] + n * (LANE_WIDTH + (2.5 if ped else 1.2)) * (1 if rng.random() < 0.5 else -1)
+    xy = np.repeat(pos[None], F, 0) + rng.normal(0, 0.02, (F, 2))
+    heading = np.full(F, np.arctan2(*tangents(c)[i][::-1]))
+    valid = np.ones(F, bool)
+    valid[: int(rng.integers(0, 40))] = False
+    return _Track(ObjectType.PEDESTRIAN if ped else ObjectType.VEHICLE, xy, heading, np.zeros((F, 2)), valid)
+
+
+def _scene(scenario_id: str, kind: str, tracks: list[_Track], polylines: list[np.ndarray], types: list,
+           yaw: float, R: np.ndarray, shift: np.ndarray) -> Scene:
+    """The validated `Scene` of tracks and map in the junction's frame, placed in the world by the
+    rotation `R` (of angle `yaw`) and `shift`. Track 0 is the SDC and the focal track."""
+    A, F = len(tracks), NUM_FRAMES
     positions = np.zeros((A, F, 3), np.float32)
     headings = np.zeros((A, F), np.float32)
     velocities = np.zeros((A, F, 2), np.float32)
     valid = np.zeros((A, F), bool)
-    for a, (_, xy, hd, vel, v, _, _) in enumerate(tracks):
-        positions[a, :, :2] = xy @ R.T + shift
+    for a, track in enumerate(tracks):
+        positions[a, :, :2] = track.xy @ R.T + shift
         positions[a, :, 2] = 0.2
-        headings[a] = wrap_angle(hd + yaw)
-        velocities[a] = vel @ R.T
-        valid[a] = v
+        headings[a] = wrap_angle(track.heading + yaw)
+        velocities[a] = track.velocity @ R.T
+        valid[a] = track.valid
     positions[~valid] = 0.0
     headings[~valid] = 0.0
     velocities[~valid] = 0.0
-    otypes = np.array([int(t[0]) for t in tracks], np.int8)
+    object_type = np.array([int(t.object_type) for t in tracks], np.int8)
     sizes = np.zeros((A, F, 3), np.float32)
-    for a, t in enumerate(otypes):
+    for a, t in enumerate(object_type):
         sizes[a] = SIZES[ObjectType(int(t))]
     sizes[~valid] = 0.0
-    to_predict = np.array([t[5] for t in tracks], bool)
-    map_points, map_offsets = polylines_to_arrays([p @ R.T + shift for p in polylines])
+    to_predict = np.array([t.to_predict for t in tracks], bool)
     is_sdc = np.zeros(A, bool)
     is_sdc[0] = True
     role = np.where(to_predict, TrackRole.SCORED, TrackRole.UNSCORED).astype(np.int8)
     role[0] = TrackRole.FOCAL
-    futures = {str(a): Futures(xy=np.stack(xy) @ R.T + shift, prob=np.array(prob), branch=np.array(branch),
-                               profile=np.array(profile)) for a, (xy, prob, branch, profile) in alternatives}
-    scene = Scene(
-        scenario_id=f"synthetic-{seed}-{index:07d}", source="synthetic",
+    return Scene(
+        scenario_id=scenario_id, source="synthetic",
         timestamps=np.arange(F, dtype=np.float64) * DT, current_index=CURRENT,
-        track_ids=np.array([str(a) for a in range(A)]), object_type=otypes, role=role, is_sdc=is_sdc,
+        track_ids=np.array([str(a) for a in range(A)]), object_type=object_type, role=role, is_sdc=is_sdc,
         to_predict=to_predict, positions=positions, headings=headings, velocities=velocities,
-        sizes=sizes, valid=valid, map_points=map_points, map_offsets=map_offsets,
-        map_types=np.array(types, np.int8), map_ids=np.arange(len(types), dtype=np.int64),
-        mode_label=np.array([t[6] for t in tracks], np.int64), meta={"junction": kind},
+        sizes=sizes, valid=valid, **map_fields([p @ R.T + shift for p in polylines], types, np.arange(len(types))),
+        mode_label=np.array([t.mode_label for t in tracks], np.int64), meta={"junction": kind},
     ).validate()
-    return scene, futures
 
 
 class SyntheticSource(SceneSource):
