@@ -5,6 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import torch
+from torch import nn
 
 Tensor = torch.Tensor
 
@@ -47,3 +48,11 @@ class Prediction:
         if self.probs is not None:
             return self.probs
         return torch.softmax(self.logits.float(), dim=-1)
+
+    @classmethod
+    def from_queries(cls, queries: Tensor, traj_head: nn.Module, score_head: nn.Module, future_len: int
+                     ) -> Prediction:
+        """The prediction of K decoded mode queries [B, K, d]: trajs = traj_head(q) as [B, K, future_len, 5],
+        logits = score_head(q) [B, K, 1] squeezed to [B, K]."""
+        B, K = queries.shape[:2]
+        return cls(trajs=traj_head(queries).view(B, K, future_len, 5), logits=score_head(queries).squeeze(-1))

@@ -133,10 +133,7 @@ class Wayformer(nn.Module):
         tokens, valid = self.tokens(batch)
         latents = self.encoder(tokens, valid)
         out = self.decoder(latents)[:, :self.num_modes]
-        B, K = out.shape[:2]
-        trajs = self.traj_head(out).view(B, K, self.future_len, 5)
-        logits = self.score_head(out).squeeze(-1)
-        return Prediction(trajs=trajs, logits=logits)
+        return Prediction.from_queries(out, self.traj_head, self.score_head, self.future_len)
 
     def select_modes(self, pred: Prediction, k: int = 6) -> Prediction:
         """The k = num_modes decoded modes with softmax probabilities."""

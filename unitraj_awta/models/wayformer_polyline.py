@@ -169,10 +169,7 @@ class WayformerPolyline(nn.Module):
         for block in self.decoder:
             q = block(q, latents)
         q = self.decoder_norm(q[:, :self.num_modes])
-        B, K = q.shape[:2]
-        trajs = self.traj_head(q).view(B, K, self.future_len, 5)
-        logits = self.score_head(q).squeeze(-1)
-        return Prediction(trajs=trajs, logits=logits)
+        return Prediction.from_queries(q, self.traj_head, self.score_head, self.future_len)
 
     def select_modes(self, pred: Prediction, k: int = 6) -> Prediction:
         """The k = num_modes decoded modes with softmax probabilities."""
