@@ -13,7 +13,8 @@ per sample), "list" (B Python values); the target fields are derived from `agent
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field, fields, replace
+from typing import Any
 
 import numpy as np
 import torch
@@ -26,16 +27,12 @@ Tensor = torch.Tensor
 COLLATE = "collate"
 
 
-def _padded(dtype: type) -> Tensor:
-    return field(metadata={COLLATE: ("pad", dtype)})
+def _padded(dtype: type) -> dict:
+    return {COLLATE: ("pad", dtype)}
 
 
-def _stacked(dtype: type) -> Tensor:
-    return field(metadata={COLLATE: ("stack", dtype)})
-
-
-def _listed() -> list[str]:
-    return field(default_factory=list, metadata={COLLATE: ("list", None)})
+def _stacked(dtype: type) -> dict:
+    return {COLLATE: ("stack", dtype)}
 
 
 @dataclass
@@ -62,24 +59,24 @@ class Batch:
         scenario_id, track_id: lists of B str.
     """
 
-    agent_feats: Tensor = _padded(np.float32)
-    agent_mask: Tensor = _padded(np.bool_)
-    agent_type: Tensor = _padded(np.int64)
-    map_feats: Tensor = _padded(np.float32)
-    map_mask: Tensor = _padded(np.bool_)
-    target: Tensor = field()  # derived: `targets`
-    target_mask: Tensor = field()
-    target_final_idx: Tensor = field()
-    agent_future: Tensor = _padded(np.float32)
-    agent_future_mask: Tensor = _padded(np.bool_)
-    object_type: Tensor = _stacked(np.int64)
-    trajectory_type: Tensor = _stacked(np.int64)
-    kalman_difficulty: Tensor = _stacked(np.float32)
-    mode_label: Tensor = _stacked(np.int64)
-    origin: Tensor = _stacked(np.float64)
-    sample_index: Tensor = _stacked(np.int64)
-    scenario_id: list[str] = _listed()
-    track_id: list[str] = _listed()
+    agent_feats: Tensor = field(metadata=_padded(np.float32))
+    agent_mask: Tensor = field(metadata=_padded(np.bool_))
+    agent_type: Tensor = field(metadata=_padded(np.int64))
+    map_feats: Tensor = field(metadata=_padded(np.float32))
+    map_mask: Tensor = field(metadata=_padded(np.bool_))
+    target: Tensor  # derived (`targets`)
+    target_mask: Tensor
+    target_final_idx: Tensor
+    agent_future: Tensor = field(metadata=_padded(np.float32))
+    agent_future_mask: Tensor = field(metadata=_padded(np.bool_))
+    object_type: Tensor = field(metadata=_stacked(np.int64))
+    trajectory_type: Tensor = field(metadata=_stacked(np.int64))
+    kalman_difficulty: Tensor = field(metadata=_stacked(np.float32))
+    mode_label: Tensor = field(metadata=_stacked(np.int64))
+    origin: Tensor = field(metadata=_stacked(np.float64))
+    sample_index: Tensor = field(metadata=_stacked(np.int64))
+    scenario_id: list[str] = field(default_factory=list, metadata={COLLATE: ("list", None)})
+    track_id: list[str] = field(default_factory=list, metadata={COLLATE: ("list", None)})
 
     @property
     def batch_size(self) -> int:
@@ -102,8 +99,8 @@ class Batch:
 
     def map_tensors(self, fn: Callable[[Tensor], Tensor]) -> Batch:
         """A batch with `fn` applied to every tensor field (the lists as they are)."""
-        return Batch(**{f.name: fn(v) if isinstance(v := getattr(self, f.name), Tensor) else v
-                        for f in fields(self)})
+        changes: dict[str, Any] = {f.name: fn(v) for f in fields(self) if isinstance(v := getattr(self, f.name), Tensor)}
+        return replace(self, **changes)
 
     def to(self, device: torch.device | str, non_blocking: bool = False) -> Batch:
         """Move every tensor (floating ones keep their dtype) to `device`."""

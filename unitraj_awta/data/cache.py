@@ -34,11 +34,12 @@ import shutil
 import socket
 from bisect import bisect_right
 from pathlib import Path
+from typing import Any, NamedTuple
 
 import numpy as np
 
 from unitraj_awta.data.cache_columns import COLUMNS, ZColumn, columns_spec, write_zcolumn
-from unitraj_awta.data.map_segments import gather_segments, map_to_agent_frame
+from unitraj_awta.data.map_segments import MapSegments, gather_segments, map_to_agent_frame
 from unitraj_awta.data.samples import Sample, SampleConfig
 from unitraj_awta.geometry import last_valid_index
 
@@ -106,37 +107,57 @@ def _pack(samples: list[Sample], cfg: SampleConfig) -> dict[str, np.ndarray]:
         parts = [getattr(s, name) for s in samples]
         arrays[name] = (np.concatenate(parts).astype(dtypes[name]) if parts
                         else np.zeros(empty[name], dtypes[name]))
-    # maps: each scene's segments once, each sample's chosen segments as indices into them
-    scene_of: dict[int, int] = {}
-    maps = []
+    arrays.update(_map_columns(samples))
+    return arrays
+
+
+class _KeptSegments(NamedTuple):
+    """The segments of one scene that its samples use: points [Q, 3], offsets [G + 1], types [G],
+    center [2] (as in `MapSegments`)."""
+
+    points: np.ndarray
+    offsets: np.ndarray
+    types: np.ndarray
+    center: np.ndarray
+
+
+def _map_columns(samples: list[Sample]) -> dict[str, np.ndarray]:
+    """The maps of a shard: each scene's segments once (those some sample of it uses), each sample's
+    chosen segments as indices into them, and its frame's z."""
+    sources: list[MapSegments] = []
+    indices: list[np.ndarray] = []
     for s in samples:
         if s.map_source is None or s.map_index is None:
             raise ValueError(f"sample {s.scenario_id}/{s.track_id} has no map_source: build it with build_samples")
-        if id(s.map_source) not in scene_of:
-            scene_of[id(s.map_source)] = len(maps)
-            maps.append(s.map_source)
+        sources.append(s.map_source)
+        indices.append(s.map_index)
+    scene_of: dict[int, int] = {}
+    maps: list[MapSegments] = []
+    for src in sources:
+        if id(src) not in scene_of:
+            scene_of[id(src)] = len(maps)
+            maps.append(src)
+    sample_scene = [scene_of[id(src)] for src in sources]
     # keep only the segments some sample of the scene uses, and renumber the samples' indices
-    used = [np.unique(np.concatenate([s.map_index for s in samples if scene_of[id(s.map_source)] == g]))
-            .astype(np.int64) for g in range(len(maps))]
-    kept = []
+    used = [np.unique(np.concatenate([ix for ix, g_ix in zip(indices, sample_scene) if g_ix == g])).astype(np.int64)
+            for g in range(len(maps))]
+    kept: list[_KeptSegments] = []
     for m, u in zip(maps, used):
         point_idx, offsets = gather_segments(m.offsets, u)
-        kept.append((m.points[point_idx], offsets, m.types[u], m.center))
-    arrays["sample_scene"] = np.array([scene_of[id(s.map_source)] for s in samples], np.int32)
+        kept.append(_KeptSegments(m.points[point_idx], offsets, m.types[u], m.center))
+    arrays: dict[str, np.ndarray] = {}
+    arrays["sample_scene"] = np.array(sample_scene, np.int32)
     arrays["origin_z"] = np.array([s.origin_z for s in samples], np.float32)
-    arrays["poly_offsets"] = np.concatenate(
-        [[0], np.cumsum([s.map_index.shape[0] for s in samples])]).astype(np.int64)
-    arrays["map_index"] = (np.concatenate([np.searchsorted(used[scene_of[id(s.map_source)]], s.map_index)
-                                           for s in samples]).astype(np.int32)
-                           if samples else np.zeros(0, np.int32))
-    arrays["scene_map_center"] = np.array([k[3] for k in kept], np.float64).reshape(len(kept), 2)
-    arrays["scene_seg_start"] = np.concatenate(
-        [[0], np.cumsum([k[2].shape[0] for k in kept])]).astype(np.int64)
+    arrays["poly_offsets"] = np.concatenate([[0], np.cumsum([ix.shape[0] for ix in indices])]).astype(np.int64)
+    arrays["map_index"] = (np.concatenate([np.searchsorted(used[g], ix) for ix, g in zip(indices, sample_scene)])
+                           .astype(np.int32) if samples else np.zeros(0, np.int32))
+    arrays["scene_map_center"] = np.array([k.center for k in kept], np.float64).reshape(len(kept), 2)
+    arrays["scene_seg_start"] = np.concatenate([[0], np.cumsum([k.types.shape[0] for k in kept])]).astype(np.int64)
     arrays["seg_point_offsets"] = np.concatenate(
-        [[0], np.cumsum(np.concatenate([np.diff(k[1]) for k in kept]) if kept else [])]).astype(np.int64)
-    arrays["seg_points"] = (np.concatenate([k[0] for k in kept]).astype(np.float32)
+        [[0], np.cumsum(np.concatenate([np.diff(k.offsets) for k in kept]) if kept else [])]).astype(np.int64)
+    arrays["seg_points"] = (np.concatenate([k.points for k in kept]).astype(np.float32)
                             if kept else np.zeros((0, 3), np.float32))
-    arrays["seg_types"] = (np.concatenate([k[2] for k in kept]).astype(np.int8)
+    arrays["seg_types"] = (np.concatenate([k.types for k in kept]).astype(np.int8)
                            if kept else np.zeros(0, np.int8))
     return arrays
 
@@ -299,7 +320,7 @@ class CacheReader:
         else:
             points = np.zeros((0, 3), np.float32)
         map_points = map_to_agent_frame(points, np.asarray(a["scene_map_center"][g]), origin, float(a["origin_z"][i]))
-        agents = {name: np.array(z[name].rows(a0, a1)) for name in _AGENT}
+        agents: dict[str, Any] = {name: np.array(z[name].rows(a0, a1)) for name in _AGENT}
         return Sample(
             scenario_id=str(a["scenario_id"][i]), track_id=str(a["track_id"][i]),
             origin=origin, **agents,

@@ -72,12 +72,13 @@ class ZColumn:
         self.index = np.load(shard_dir / f"{name}.zidx.npy", allow_pickle=False)  # [B + 1, 2], small
         self.starts = self.index[:, 0]
         self.dtype, self.tail, self.delta = np.dtype(spec["dtype"]), tuple(spec["shape"]), bool(spec["delta"])
-        self._last: tuple[int, np.ndarray | None] = (-1, None)
+        self._last: tuple[int, np.ndarray] = (-1, np.zeros((0,) + self.tail, self.dtype))
 
     def __len__(self) -> int:
         return int(self.starts[-1])
 
     def block(self, b: int) -> np.ndarray:
+        """The decoded rows [R, *tail] of block b (the last one decoded is kept)."""
         if self._last[0] != b:
             (r0, b0), (r1, b1) = self.index[b], self.index[b + 1]
             self._last = (b, decode_block(self.data[b0:b1].tobytes(), self.dtype, self.tail, int(r1 - r0),

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import fields
+from typing import Any
 
 import numpy as np
 import torch
@@ -48,6 +49,7 @@ class SampleDataset(Dataset):
 
     def __getitem__(self, index: int) -> dict:
         s = self.reader[index]
+        assert s.map_points is not None  # the reader always rebuilds them
         agent = agent_features(s.agent_states, s.agent_valid, s.agent_type, s.agent_is_sdc, self.features)
         mfeat, mmask = map_features(s.map_points, s.map_offsets, s.map_types, self.features)
         return {
@@ -65,14 +67,14 @@ def _pad(arrays: list[np.ndarray], dtype) -> torch.Tensor:
     shape = np.max([a.shape for a in arrays], axis=0) if arrays else ()
     out = np.zeros((len(arrays), *shape), dtype=dtype)
     for i, a in enumerate(arrays):
-        out[(i, *tuple(slice(0, n) for n in a.shape))] = a
+        out[i][tuple(slice(0, n) for n in a.shape)] = a
     return torch.from_numpy(out)
 
 
 def collate_samples(items: list[dict]) -> Batch:
     """Pad a list of `SampleDataset` items to the batch's largest N / M / P and build a `Batch`, each
     field as its `COLLATE` metadata says, the target fields from `agent_future`."""
-    values: dict = {}
+    values: dict[str, Any] = {}
     for f in fields(Batch):
         if COLLATE not in f.metadata:
             continue
@@ -84,4 +86,5 @@ def collate_samples(items: list[dict]) -> Batch:
             values[f.name] = torch.from_numpy(np.asarray(column, dtype))
         else:
             values[f.name] = column
-    return Batch(**values, **targets(values["agent_future"], values["agent_future_mask"]))
+    values.update(targets(values["agent_future"], values["agent_future_mask"]))
+    return Batch(**values)

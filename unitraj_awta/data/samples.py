@@ -132,7 +132,7 @@ class Sample:
     map_index: np.ndarray | None = None
     #: [Q, 3] agent-frame map points; when not given, computed from `map_source` on first use (the
     #: cache stores the scene's map once, so building a cache never needs them)
-    map_points: np.ndarray | None = _LazyMapPoints()
+    map_points: np.ndarray | None = _LazyMapPoints()  # type: ignore[assignment]
 
     @property
     def target(self) -> np.ndarray:
@@ -335,7 +335,7 @@ def build_samples(scene: Scene, cfg: SampleConfig) -> tuple[list[Sample], BuildR
     if not kept:
         return [], report
     win = _Windows.of(scene, past_frames, future_frames, future_valid)
-    has_past = win.past_valid.any(1)
+    has_past = np.any(win.past_valid, axis=1)
     origins = np.array([[scene.positions[a, cur, 0], scene.positions[a, cur, 1], scene.headings[a, cur]]
                         for a in kept], np.float64)
     segments, map_choice = select_maps(scene, cfg, origins)
