@@ -2,10 +2,12 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import pytest
 import torch
 
-from tests.helpers.model_builders import build, replace
+from tests.helpers.model_builders import build
 from unitraj_awta.data.batch import random_batch
 from unitraj_awta.data.features import MAP_LENGTH_COLUMNS, agent_length_columns
 from unitraj_awta.models.units import LengthUnit

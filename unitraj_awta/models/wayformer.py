@@ -144,10 +144,9 @@ class Wayformer(nn.Module):
         tokens, valid = self.tokens(batch)
         latents = self.encoder(tokens, valid)
         out = self.decoder(latents)[:, :self.num_modes]
-        B, K = out.shape[:2]
-        trajs = self.unit.positions_to_metres(self.traj_head(out).view(B, K, self.future_len, 5))
-        logits = self.score_head(out).squeeze(-1)
-        return Prediction(trajs=trajs, logits=logits)
+        pred = Prediction.from_queries(out, self.traj_head, self.score_head, self.future_len)
+        pred.trajs = self.unit.positions_to_metres(pred.trajs)
+        return pred
 
     def select_modes(self, pred: Prediction, k: int = 6) -> Prediction:
         """The k = num_modes decoded modes with softmax probabilities."""
