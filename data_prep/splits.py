@@ -7,9 +7,11 @@ runs once per node before the loaders are built.
 
 from __future__ import annotations
 
+import fcntl
 import json
 import logging
-from collections.abc import Callable, Mapping
+from contextlib import contextmanager
+from collections.abc import Callable, Iterator, Mapping
 from functools import partial
 from pathlib import Path
 from typing import Any
@@ -24,11 +26,30 @@ log = logging.getLogger(__name__)
 VAL_SEED_OFFSET = 1_000_003
 
 
+@contextmanager
+def creation_lock(cache_dir: Path) -> Iterator[None]:
+    """Hold an exclusive lock on ``<cache_dir>.lock`` (flock): processes that would create the same split
+    at once (the local rank 0 of every node on a shared file system, two study runs) take turns, and the
+    later ones find the finished split."""
+    cache_dir.parent.mkdir(parents=True, exist_ok=True)
+    with open(cache_dir.with_name(cache_dir.name + ".lock"), "a") as handle:
+        fcntl.flock(handle, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(handle, fcntl.LOCK_UN)
+
+
 def ensure_synthetic_split(cache_dir: str | Path, num_scenes: int, seed: int, cfg: SampleConfig,
                            workers: int = 1) -> None:
     """Create (or finish) a synthetic cache at `cache_dir` unless a complete one is there; refuse a folder
-    that holds another split."""
-    manifest = Path(cache_dir) / "manifest.json"
+    that holds another split. Safe to call from several processes at once (`creation_lock`)."""
+    with creation_lock(Path(cache_dir)):
+        _ensure_split(Path(cache_dir), num_scenes, seed, cfg, workers)
+
+
+def _ensure_split(cache_dir: Path, num_scenes: int, seed: int, cfg: SampleConfig, workers: int) -> None:
+    manifest = cache_dir / "manifest.json"
     if manifest.is_file():
         found = json.loads(manifest.read_text())
         args = found.get("source_args", {})
