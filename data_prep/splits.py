@@ -10,8 +10,8 @@ from __future__ import annotations
 import fcntl
 import json
 import logging
-from contextlib import contextmanager
 from collections.abc import Callable, Iterator, Mapping
+from contextlib import contextmanager
 from functools import partial
 from pathlib import Path
 from typing import Any
