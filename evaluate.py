@@ -20,11 +20,14 @@ from omegaconf import DictConfig, OmegaConf
 
 from data_prep.splits import synthetic_split_maker
 from unitraj_awta.checkpoints import CheckpointError
+from unitraj_awta.config_resolvers import register_resolvers
 from unitraj_awta.data.cache import CacheError
 from unitraj_awta.module import datamodule_for, load_module
 from unitraj_awta.submission.common import agent_to_world
 
 log = logging.getLogger("evaluate")
+
+register_resolvers()  # conf/'s resolvers (unitraj_awta/config_resolvers.py)
 
 
 class PredictionWriter(L.Callback):

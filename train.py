@@ -29,6 +29,7 @@ from omegaconf import DictConfig, OmegaConf
 from data_prep.splits import synthetic_split_maker
 from unitraj_awta.checkpoints import CheckpointError, verify_checkpoint
 from unitraj_awta.config_checks import ConfigError, check_train_config
+from unitraj_awta.config_resolvers import register_resolvers
 from unitraj_awta.data.cache import CacheError
 from unitraj_awta.guards import NonFiniteError
 from unitraj_awta.module import ForecastModule
@@ -38,8 +39,8 @@ log = logging.getLogger("train")
 # OneCycleLR stepped once per epoch is the paper's schedule (docs/method.md §2), not a mistake
 warnings.filterwarnings("ignore", message=r".*OneCycleLR. scheduler is using 'interval': 'epoch'.*")
 
-# the logger's run name: the job's overrides, or the job name when there are none
-OmegaConf.register_new_resolver("run_name_of", lambda overrides, name: overrides or name, replace=True)
+# conf/'s resolvers: the run name, the feature sizes derived from the sample config
+register_resolvers()
 
 
 def build_logger(cfg: DictConfig):

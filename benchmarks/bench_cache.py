@@ -28,13 +28,12 @@ from benchmarks.machine import cpu_name
 from benchmarks.synthetic_exports import write_synthetic_exports
 from data_prep.av2 import Av2Source
 from data_prep.pipeline import run_pipeline
-from data_prep.presets import PRESETS
+from data_prep.presets import sample_config
 from data_prep.synthetic import SyntheticSource
 from data_prep.womd import WomdSource
 from unitraj_awta.data.cache import CacheReader
 from unitraj_awta.data.cache_columns import read_column
 from unitraj_awta.data.dataset import SampleDataset
-from unitraj_awta.data.samples import SampleConfig
 
 ROOT = Path(__file__).resolve().parents[1]
 SHARED = ROOT.parent / "shared" / "data"  # ../shared/data beside the repository (--shared to point elsewhere)
@@ -56,7 +55,7 @@ def _uncompressed_bytes(cache: Path) -> int:
 
 
 def sizes(raw: Path, make_source, preset: str, out: Path, what: str) -> dict:
-    run_pipeline(make_source(), out, SampleConfig(**PRESETS[preset]), progress=False)
+    run_pipeline(make_source(), out, sample_config(preset), progress=False)
     reader = CacheReader(out)
     raw_b, cache_b = _dir_bytes(raw), reader.nbytes()
     return {"kind": "size", "input": what, "preset": preset, "samples": len(reader), "raw_bytes": raw_b, "cache_bytes": cache_b,
@@ -78,7 +77,7 @@ def _rate(fn, n: int, order: np.ndarray, repeats: int = 3) -> float:
 
 def reads(preset: str, scenes: int, n: int, tmp: Path, step: dict | None) -> dict:
     out = tmp / f"reads-{preset}"
-    run_pipeline(SyntheticSource(scenes, dense=True), out, SampleConfig(**PRESETS[preset]), progress=False)
+    run_pipeline(SyntheticSource(scenes, dense=True), out, sample_config(preset), progress=False)
     reader, ds = CacheReader(out), SampleDataset(str(out))
     order = np.random.default_rng(0).permutation(len(reader) * 3) % len(reader)
     row = {"kind": "reads", "preset": preset, "samples": len(reader),

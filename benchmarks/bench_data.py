@@ -31,14 +31,14 @@ from torch.utils.data import DataLoader
 
 from benchmarks.machine import cpu_name
 from data_prep.pipeline import run_pipeline
-from data_prep.presets import PRESETS
+from data_prep.presets import sample_config
 from data_prep.scenarionet import ScenarioNetSource
 from data_prep.scenarionet_writer import write_scenarionet_database
 from data_prep.synthetic import SyntheticSource, generate_scene
 from data_prep.womd import WomdSource
 from unitraj_awta.data.cache import CacheReader
 from unitraj_awta.data.dataset import SampleDataset, collate_samples
-from unitraj_awta.data.samples import SampleConfig, build_samples
+from unitraj_awta.data.samples import build_samples
 
 UNITRAJ_BYTES = {"wayformer": 1.51e6, "mtr": 2.11e6}
 # ../shared/data beside the repository (CI's layout), else the workspace's copy
@@ -62,7 +62,7 @@ def _preprocessing_inputs(tmp: Path) -> dict[str, Path]:
 
 def ours_ms_per_sample(db: Path, preset: str, repeat: int) -> tuple[float, int]:
     """Median over `repeat` passes of CPU ms per sample: read every scenario + build its samples."""
-    cfg = SampleConfig(**PRESETS[preset], current_frame=20)
+    cfg = sample_config(preset, source="scenarionet")
     source = ScenarioNetSource(db)
     items = source.work_items()
     runs, n = [], 0
@@ -113,7 +113,7 @@ def bench_preprocessing(tmp: Path, repeat: int, unitraj_python: str | None, unit
 
 
 def bench_preset(name: str, scenes: int, tmp: Path) -> dict:
-    cfg = SampleConfig(**PRESETS[name])
+    cfg = sample_config(name)
     rng_scenes = [generate_scene(np.random.default_rng([0, i]), i, dense=True) for i in range(scenes)]
     t0 = time.perf_counter()
     n_samples = 0

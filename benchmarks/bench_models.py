@@ -71,12 +71,11 @@ def real_samples(shared: Path, preset: str, workdir: Path) -> dict:
     built by the pipeline (UniTraj window) at the sample sizes of `preset` ("wayformer" | "mtr") in workdir."""
     from data_prep.av2 import Av2Source
     from data_prep.pipeline import run_pipeline
-    from data_prep.presets import PRESETS
+    from data_prep.presets import sample_config
     from data_prep.scenarionet import ScenarioNetSource
     from unitraj_awta.data.dataset import SampleDataset, collate_samples
-    from unitraj_awta.data.samples import SampleConfig
 
-    cfg = SampleConfig(**PRESETS[preset], current_frame=20)
+    cfg = sample_config(preset, source="av2")  # the UniTraj window
     out = {}
     for name, source, step in (("av2", Av2Source(shared / "av2"), 1),
                                ("nuscenes", ScenarioNetSource(shared / "scenarionet" / "nuscenes_mini"), 2)):
@@ -110,10 +109,15 @@ def initial_spread(name: str) -> dict:
 def build_model(name: str, seed: int = 0):
     import numpy as np
     import torch
+    from hydra import compose, initialize_config_dir
     from hydra.utils import instantiate
-    from omegaconf import OmegaConf
 
-    cfg = OmegaConf.merge({"data": DATA}, {"model": OmegaConf.load(ROOT / "conf" / "model" / f"{name}.yaml")})
+    from unitraj_awta.config_resolvers import register_resolvers
+    from unitraj_awta.optim import network_config
+
+    register_resolvers()
+    with initialize_config_dir(str(ROOT / "conf"), version_base="1.3"):  # data=synthetic: the sizes of DATA
+        cfg = compose("train", [f"model={name}", "run_dir=/tmp/unused", "run_name=x"])
     if "intention_points" in cfg.model and cfg.model.intention_points is None:  # mtr_nms: 64 points per type from random endpoints
         from unitraj_awta.models.intention_points import compute_intention_points
 
@@ -122,7 +126,7 @@ def build_model(name: str, seed: int = 0):
         pts = compute_intention_points(ends, np.ones(2000, int), cfg.model.num_queries, seed=0, n_init=1)
         cfg.model.intention_points = pts["VEHICLE"].tolist()
     torch.manual_seed(seed)
-    return instantiate(cfg.model)
+    return instantiate(network_config(cfg.model))
 
 
 def cpu_attention_flops() -> dict:

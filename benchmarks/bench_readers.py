@@ -26,7 +26,7 @@ import torch
 from benchmarks.machine import cpu_name
 from benchmarks.synthetic_exports import write_synthetic_exports
 from data_prep.av2 import Av2Source
-from data_prep.presets import PRESETS
+from data_prep.presets import sample_config
 from data_prep.scenarionet import ScenarioNetSource
 from data_prep.womd import WomdSource
 from unitraj_awta.data.cache import CacheReader
@@ -90,7 +90,7 @@ def main() -> None:
                    "scenarionet": lambda: ScenarioNetSource(raw["scenarionet"])}
         for name, make in sources.items():
             for preset in ("wayformer", "mtr"):
-                cfg = SampleConfig(**PRESETS[preset], current_frame=20)
+                cfg = sample_config(preset, source=name)
                 repeat = 10 if name == "scenarionet" else 1
                 read_s, build_s, n_scenes, n_samples = _time_source(make(), cfg, repeat)
                 out = tmp / f"cache_{name}_{preset}"

@@ -20,7 +20,9 @@ from hydra import compose, initialize_config_dir
 from hydra.utils import instantiate
 
 from benchmarks.machine import cpu_name
+from unitraj_awta.config_resolvers import register_resolvers
 from unitraj_awta.guards import NonFiniteGuard
+from unitraj_awta.optim import network_config
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -47,9 +49,10 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=20)
     args = ap.parse_args()
     torch.manual_seed(0)
+    register_resolvers()
     with initialize_config_dir(str(REPO / "conf"), version_base="1.3"):
         cfg = compose("train", [f"model={args.model}", "run_dir=/tmp/unused", "run_name=x"])
-    model = instantiate(cfg.model)
+    model = instantiate(network_config(cfg.model))
     batch = synthetic_batch(args.batch)
     guard = NonFiniteGuard()
     guard.on_train_batch_start(SimpleNamespace(global_step=0, current_epoch=0), model, batch, 0)

@@ -35,9 +35,11 @@ def measure(model: str, max_polylines: int, data_dir: str, steps: int) -> dict:
     from hydra.utils import instantiate
     from torch.utils.flop_counter import FlopCounterMode
 
+    from unitraj_awta.config_resolvers import register_resolvers
     from unitraj_awta.losses.schedules import Progress
     from unitraj_awta.module import ForecastModule
 
+    register_resolvers()
     conf = Path(__file__).resolve().parents[1] / "conf"
     with initialize_config_dir(str(conf), version_base="1.3"):
         cfg = compose("train", [f"model={model}", "logger=none", "run_dir=/tmp/unused", "run_name=x",

@@ -1,13 +1,14 @@
 # python train.py [data=...] [model=...] [loss=...] [trainer=...] [logger=...] [experiment=...] key=value ...
-# Every group has one file per option under conf/<group>/. The optimizer/schedule follows the model
-# (conf/optim/<model>.yaml); `optim=...` overrides it.
+# Every group has one file per option under conf/<group>/. The sample sizes are a preset the data config
+# picks (conf/data/sample/, `data/sample=mtr`); the optimizer / LR schedule is nested in the model config
+# (conf/model/optim/, `model.optimizer.lr=...`, `model/optim=mtr`).
 defaults:
   - _self_
   - paths: default
   - data: synthetic
   - model: wayformer_tiny
-  - optim: ${model}
   - loss: awta_auto
+  - callbacks: default
   - trainer: cpu
   - logger: wandb
   - experiment: null
@@ -25,34 +26,6 @@ module:
   num_modes: 6            # hypotheses kept for metrics / plots / submissions (model.select_modes)
   miss_threshold: 2.0
   breakdowns: false       # per object / trajectory type / Kalman bucket at every validation (evaluate.py always)
-
-callbacks:
-  best_checkpoint:        # top-k by val minFDE6 (flat names: a "/" from the metric's name would make folders)
-    _target_: unitraj_awta.checkpoints.CheckedCheckpoint   # ModelCheckpoint + a .sha256 beside each file
-    dirpath: ${run_dir}/checkpoints
-    monitor: val/minFDE6
-    mode: min
-    save_top_k: 1
-    save_last: false
-    filename: "best-epoch{epoch:03d}-minFDE6_{val/minFDE6:.4f}"
-    auto_insert_metric_name: false
-  last_checkpoint:        # checkpoints/last.ckpt after every epoch, whatever the metric did (for resume)
-    _target_: unitraj_awta.checkpoints.CheckedCheckpoint
-    dirpath: ${run_dir}/checkpoints
-    filename: last
-    monitor: null
-    save_top_k: 1
-    enable_version_counter: false
-  nonfinite_guard:        # stop at a NaN / inf loss or gradient, naming the step and the batch's samples
-    _target_: unitraj_awta.guards.NonFiniteGuard
-  metrics_file:
-    _target_: unitraj_awta.module.MetricsFileWriter
-    run_dir: ${run_dir}
-  plots:
-    _target_: unitraj_awta.viz.ValidationPlots
-    num_plots: 4
-    every_n_epochs: 5
-    out_dir: ${run_dir}/plots
 
 hydra:
   job:

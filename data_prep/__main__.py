@@ -15,7 +15,7 @@ import os
 import sys
 from pathlib import Path
 
-from data_prep.presets import PRESETS, sample_config_from_args
+from data_prep.presets import preset_names, sample_config_from_args
 
 
 def _add_common(p: argparse.ArgumentParser, needs_input: bool) -> None:
@@ -27,13 +27,15 @@ def _add_common(p: argparse.ArgumentParser, needs_input: bool) -> None:
                    help="rebuild the cache in --output from scratch, even if it holds another job")
     p.add_argument("--workers", type=int, default=1, help="worker processes")
     p.add_argument("--limit", type=int, default=None, help="read at most this many scenes / records")
-    p.add_argument("--preset", choices=sorted(PRESETS), default="wayformer",
-                   help="sample sizes: wayformer (32 agents x 384 x 30) or mtr (64 x 768 x 20)")
+    p.add_argument("--preset", choices=preset_names(), default="wayformer",
+                   help="sample sizes, conf/data/sample/<preset>.yaml: wayformer (32 agents x 384 x 30), mtr "
+                   "(64 x 768 x 20) or synthetic (32 x 64 x 30, resampled: train.py's data=synthetic)")
     p.add_argument("--current-frame", type=int, default=None,
                    help="current frame index in the raw frames (default 20 = UniTraj's window for real data; "
                    "pass the official one, e.g. 49 for AV2 or 10 for WOMD, for challenge submissions)")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
-                   help="override any sample-config key, e.g. --set max_agents=16")
+                   help="override any sample-config key in Hydra's override syntax (data.sample.KEY=VALUE), "
+                   "e.g. --set max_agents=16 --set object_types=[VEHICLE,CYCLIST]")
     p.add_argument("--no-progress", action="store_true")
     c = p.add_argument_group("many machines (docs/usage.md: preprocessing on a cluster)")
     c.add_argument("--cluster", choices=("slurm", "local"), default=None,

@@ -79,6 +79,9 @@ def intention_points(args: argparse.Namespace) -> Path:
     within ~110 m, so the queries are fitted to the data the study trains on, as a user would do."""
     from hydra import compose, initialize_config_dir
 
+    from unitraj_awta.config_resolvers import register_resolvers
+
+    register_resolvers()  # conf/'s derived sizes (data.agent_feat_dim), as train.py registers them
     with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base=None):
         data_cfg = compose("train", overrides=study_overrides(args)).data
     train_dir = Path(data_cfg.train_dir)

@@ -9,3 +9,8 @@ from __future__ import annotations
 import os
 
 os.environ.setdefault("WANDB_MODE", "disabled")
+
+from unitraj_awta.config_resolvers import register_resolvers  # noqa: E402
+
+# conf/'s resolvers (derived feature sizes, the run name), as train.py / evaluate.py register them
+register_resolvers()

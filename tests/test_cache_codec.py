@@ -8,7 +8,7 @@ import pytest
 
 from data_prep.av2 import Av2Source
 from data_prep.pipeline import run_pipeline
-from data_prep.presets import PRESETS
+from data_prep.presets import sample_config
 from data_prep.synthetic import SyntheticSource
 from unitraj_awta.data import cache, cache_columns
 from unitraj_awta.data.cache import CacheError, CacheReader
@@ -52,7 +52,7 @@ def test_column_rows_across_blocks_and_rewrite(tmp_path):
 
 
 def test_shard_layout_compresses_the_bulky_columns(tmp_path):
-    run_pipeline(SyntheticSource(3, dense=True), tmp_path, SampleConfig(**PRESETS["wayformer"]), progress=False)
+    run_pipeline(SyntheticSource(3, dense=True), tmp_path, sample_config("wayformer"), progress=False)
     shard = tmp_path / "shard_00000"
     spec = json.loads((shard / cache_columns.COLUMNS).read_text())
     assert set(spec) == set(cache._Z_PER_SAMPLE) | set(cache._Z_PER_SCENE) | set(cache._Z_WHOLE)
@@ -82,7 +82,7 @@ def test_old_schema_cache_gets_the_clear_error(tmp_path):
 @pytest.mark.skipif(not AV2.is_dir(), reason="shared AV2 sample missing")
 @pytest.mark.parametrize("preset", ["wayformer", "mtr"])
 def test_real_av2_cache_is_at_most_half_the_raw_bytes(tmp_path, preset):
-    run_pipeline(Av2Source(AV2), tmp_path, SampleConfig(**PRESETS[preset]), progress=False)
+    run_pipeline(Av2Source(AV2), tmp_path, sample_config(preset), progress=False)
     raw = sum(p.stat().st_size for p in AV2.rglob("*") if p.is_file())
     assert CacheReader(tmp_path).nbytes() <= 0.5 * raw
 

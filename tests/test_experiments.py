@@ -7,6 +7,8 @@ import pytest
 from hydra import compose, initialize_config_dir
 from omegaconf import OmegaConf
 
+from unitraj_awta.optim import OPTIM_KEYS
+
 REPO = Path(__file__).resolve().parents[1]
 EXPERIMENTS = sorted(p.stem for p in (REPO / "conf" / "experiment").glob("*.yaml"))
 
@@ -45,7 +47,7 @@ def test_spec_values(name):
         assert (s.max_agents, s.max_polylines, s.max_points) == (64, 768, 20)
         assert cfg.data.batch_size * cfg.trainer.devices == 256
         assert cfg.loss.cls_reduction == "sum"  # reproduces MTR/UniTraj's summed CE
-        o = cfg.optim
+        o = cfg.model
         assert o.optimizer._target_ == "torch.optim.AdamW" and o.optimizer.lr == 1e-4 and o.optimizer.weight_decay == 0.01
         assert list(o.scheduler.milestones) == [44, 48, 56, 58] and o.scheduler.gamma == 0.5
         assert o.scheduler.min_lr == 1e-6 and cfg.trainer.gradient_clip_val == 1000
@@ -54,7 +56,7 @@ def test_spec_values(name):
         assert (s.max_agents, s.max_polylines, s.max_points) == (32, 384, 30)
         assert cfg.data.batch_size * cfg.trainer.devices == 128
         assert cfg.loss.cls_reduction == "mean"
-        o = cfg.optim
+        o = cfg.model
         assert o.optimizer.eps == 1e-4 and o.scheduler._target_.endswith("OneCycleLR")
         assert (o.scheduler.max_lr, o.scheduler.total_steps, o.scheduler.pct_start) == (2e-4, 150, 0.02)
         assert (o.scheduler.div_factor, o.scheduler.final_div_factor) == (100, 10)
@@ -116,6 +118,6 @@ def test_tiny_vanilla_mtr_is_mtr_tiny_with_64_queries_and_nms():
     assert tiny.model.num_queries == 6 and tiny.model.nms is False
     same = {k for k in tiny.model if k not in ("num_queries", "nms", "intention_points")}
     assert all(nms.model[k] == tiny.model[k] for k in same)
-    assert nms.optim == tiny.optim and tiny.optim.optimizer.lr == 5e-3
+    assert all(nms.model[k] == tiny.model[k] for k in OPTIM_KEYS) and tiny.model.optimizer.lr == 5e-3
     # the CPU budget's lr halvings fall inside a 10-epoch run
-    assert max(tiny.optim.scheduler.milestones) < 10
+    assert max(tiny.model.scheduler.milestones) < 10

@@ -62,11 +62,13 @@ def test_config_composes_and_builds():
     from hydra import compose, initialize_config_dir
     from hydra.utils import instantiate
 
+    from unitraj_awta.optim import network_config
+
     conf = Path(__file__).resolve().parents[1] / "conf"
     with initialize_config_dir(str(conf), version_base="1.3"):
         cfg = compose("train", ["model=mlp_reference", "loss=wta", "loss.regression=l2"])
-    m = instantiate(cfg.model)
+    m = instantiate(network_config(cfg.model))
     assert isinstance(m, MLPReference) and m.num_polylines == 64 and m.position_scale == 10.0
-    assert cfg.optim.optimizer._target_ == "torch.optim.AdamW"
+    assert cfg.model.optimizer._target_ == "torch.optim.AdamW"
     pred = m(random_batch(batch_size=2, num_points=30))
     assert pred.trajs.shape == (2, 6, 60, 5)

@@ -20,6 +20,7 @@ from hydra.utils import instantiate
 from tests.helpers.model_builders import build
 from unitraj_awta.data.batch import random_batch
 from unitraj_awta.models.layers import sine_embedding
+from unitraj_awta.optim import network_config
 
 CONF = Path(__file__).resolve().parents[1] / "conf"
 
@@ -52,7 +53,7 @@ def paper_mtr():
     with initialize_config_dir(str(CONF), version_base="1.3"):
         cfg = compose("train", ["model=mtr"])
     torch.manual_seed(0)
-    return cfg, instantiate(cfg.model)
+    return cfg, instantiate(network_config(cfg.model))
 
 
 def count(module: torch.nn.Module) -> int:

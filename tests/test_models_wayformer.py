@@ -24,6 +24,7 @@ from tests.helpers.real_data_copies import DATA
 from tests.helpers.real_data_copies import REPO as ROOT
 from unitraj_awta.data.batch import Batch, random_batch
 from unitraj_awta.models import Wayformer, WayformerPolyline
+from unitraj_awta.optim import network_config
 
 OFFICIAL_PARAMETERS = 15_184_685  # UniTraj's method/wayformer.yaml: 39 / 29 features, 32 agents, T = 60
 
@@ -46,7 +47,7 @@ OFFICIAL_SPREAD = {"av2": (0.5998, 0.5451, 0.6825), "nuscenes": (0.5636, 0.5778,
 
 def compose_model(name: str):
     with initialize_config_dir(str(ROOT / "conf"), version_base="1.3"):
-        return compose("train", [f"model={name}", "run_dir=/tmp/unused", "run_name=x"]).model
+        return network_config(compose("train", [f"model={name}", "run_dir=/tmp/unused", "run_name=x"]).model)
 
 
 def fixed_input() -> Batch:
@@ -181,5 +182,5 @@ def test_polyline_variant_is_the_earlier_network():
 def test_optim_config_follows_the_model_name(name):
     with initialize_config_dir(str(ROOT / "conf"), version_base="1.3"):
         cfg = compose("train", [f"model={name}", "run_dir=/tmp/unused", "run_name=x"])
-    assert cfg.optim.scheduler._target_.endswith("OneCycleLR")
-    assert cfg.optim.scheduler.max_lr == (5.0e-3 if name.endswith("tiny") else 2.0e-4)
+    assert cfg.model.scheduler._target_.endswith("OneCycleLR")
+    assert cfg.model.scheduler.max_lr == (5.0e-3 if name.endswith("tiny") else 2.0e-4)

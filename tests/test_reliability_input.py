@@ -85,7 +85,8 @@ def test_d7_mapping_pickled_as_a_list_is_a_clear_error(tmp_path):
 @pytest.mark.parametrize("setting, key", [("max_agents=0", "max_agents=0"), ("max_points=-3", "max_points=-3"),
                                           ("max_polylines=0", "max_polylines=0"),
                                           ("point_spacing=0", "point_spacing=0.0"),
-                                          ("object_types=TRUCK", "object_types=('TRUCK',)")])
+                                          ("object_types=[TRUCK]", "object_types=('TRUCK',)"),
+                                          ("max_agents=abc", "max_agents='abc'"), ("object_types=TRUCK", "object_types='TRUCK'")])
 def test_d9_sample_config_is_validated_before_any_work(tmp_path, setting, key):
     res = cli("synthetic", "--num-scenes", "20", "--output", str(tmp_path / "c"), "--set", setting)
     assert res.returncode == 2 and "Traceback" not in res.stderr

@@ -92,8 +92,8 @@ def test_d3_guard_is_in_the_training_config(tmp_path):
 # ------------------------------------------------------------------------ D4 D10 D19 D20 D9
 
 @pytest.mark.parametrize("override, message", [
-    ("optim.gradient_clip_val=-1", r"optim.gradient_clip_val=-1(\.0)?: must be a finite number >= 0; to disable "
-                                   r"clipping set optim.gradient_clip_val=0"),
+    ("model.gradient_clip_val=-1", r"model.gradient_clip_val=-1(\.0)?: must be a finite number >= 0; to disable "
+                                   r"clipping set model.gradient_clip_val=0"),
     ("loss.reg_weight=-1", r"loss.reg_weight=-1(\.0)?: a loss weight must be a finite number >= 0"),
     ("loss.cls_weight=-0.5", r"loss.cls_weight=-0.5: a loss weight"),
     ("model.num_modes=0", r"model.num_modes=0: must be an integer >= 1"),

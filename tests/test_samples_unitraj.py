@@ -27,7 +27,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from data_prep.presets import PRESETS
+from data_prep.presets import sample_config
 from data_prep.scenarionet import ScenarioNetSource
 from tests.helpers.known_scenes import straight_scene
 from unitraj_awta.data.samples import SampleConfig, build_samples, path_length
@@ -42,7 +42,7 @@ needs_db = pytest.mark.skipif(not DB.is_dir(), reason=f"{DB} not present")
 
 
 def _cfg(preset: str, **kw) -> SampleConfig:
-    return SampleConfig(**PRESETS[preset], current_frame=20, **kw)
+    return dataclasses.replace(sample_config(preset, source="scenarionet"), **kw)  # UniTraj's window
 
 
 @pytest.fixture(scope="module")

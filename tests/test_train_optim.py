@@ -7,7 +7,13 @@ import torch
 from hydra import compose, initialize_config_dir
 from hydra.utils import instantiate
 
-from unitraj_awta.optim import StepDecayFactor, step_decay
+from unitraj_awta.optim import (
+    OPTIM_KEYS,
+    StepDecayFactor,
+    configure_optimization,
+    split_model_config,
+    step_decay,
+)
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -19,8 +25,8 @@ def compose_train(overrides):
 
 def lrs(optim_cfg, epochs):
     p = torch.nn.Parameter(torch.zeros(1))
-    opt = instantiate(optim_cfg.optimizer, params=[p])
-    sched = instantiate(optim_cfg.scheduler, optimizer=opt)
+    opt = instantiate(optim_cfg.optimizer)([p])  # _partial_: true
+    sched = instantiate(optim_cfg.scheduler)(opt)
     out = []
     for _ in range(epochs):
         out.append(opt.param_groups[0]["lr"])
@@ -32,7 +38,7 @@ def lrs(optim_cfg, epochs):
 def test_mtr_step_decay():
     cfg = compose_train(["model=mtr"])
     assert cfg.trainer.gradient_clip_val == 1000
-    opt, lr = lrs(cfg.optim, 61)
+    opt, lr = lrs(cfg.model, 61)
     assert isinstance(opt, torch.optim.AdamW) and opt.defaults["weight_decay"] == 0.01
     assert lr[0] == lr[43] == pytest.approx(1e-4)
     assert (lr[44], lr[48], lr[56], lr[58], lr[60]) == pytest.approx((5e-5, 2.5e-5, 1.25e-5, 6.25e-6, 6.25e-6))
@@ -54,19 +60,37 @@ def test_step_decay_floor_is_absolute_and_state_round_trips():
 
 def test_wayformer_one_cycle_over_epochs():
     cfg = compose_train(["model=wayformer", "trainer.max_epochs=150"])
-    assert cfg.trainer.gradient_clip_val == 5 and cfg.optim.interval == "epoch"
-    opt, lr = lrs(cfg.optim, 150)
+    assert cfg.trainer.gradient_clip_val == 5 and cfg.model.scheduler_interval == "epoch"
+    opt, lr = lrs(cfg.model, 150)
     assert opt.defaults["eps"] == 1e-4
     assert lr[0] == pytest.approx(2e-6)  # max_lr / div_factor
     assert max(lr) == pytest.approx(2e-4, rel=1e-3) and lr.index(max(lr)) in (2, 3)  # pct_start 0.02 of 150
     assert lr[-1] == pytest.approx(2e-7, rel=0.05)  # initial / final_div_factor
 
 
-def test_optim_follows_model_and_can_be_overridden():
-    assert compose_train(["model=mtr_tiny"]).optim.scheduler._target_ == "unitraj_awta.optim.step_decay"
-    assert compose_train(["model=mtr_nms"]).optim.optimizer.lr == 1e-4
-    assert compose_train(["model=wayformer_tiny"]).optim.scheduler._target_.endswith("OneCycleLR")
-    assert compose_train(["model=wayformer", "optim=mtr"]).optim.gradient_clip_val == 1000
+def test_optim_is_nested_in_the_model_and_can_be_overridden():
+    assert compose_train(["model=mtr_tiny"]).model.scheduler._target_ == "unitraj_awta.optim.step_decay"
+    assert compose_train(["model=mtr_nms"]).model.optimizer.lr == 1e-4
+    assert compose_train(["model=wayformer_tiny"]).model.scheduler._target_.endswith("OneCycleLR")
+    swapped = compose_train(["model=wayformer", "model/optim=mtr"])
+    assert swapped.model.gradient_clip_val == swapped.trainer.gradient_clip_val == 1000
+    assert swapped.model.d_model == 256  # the network stays the paper's Wayformer
+    assert compose_train(["model=mtr", "model.optimizer.lr=3e-4"]).model.optimizer.lr == 3e-4
+
+
+def test_configure_optimization_from_the_nested_config():
+    cfg = compose_train(["model=mtr_tiny"])
+    network, optim = split_model_config(cfg.model)
+    assert not set(OPTIM_KEYS) & set(network) and set(optim) == set(OPTIM_KEYS)
+    p = torch.nn.Parameter(torch.zeros(1))
+    out = configure_optimization(optim, [p])
+    assert isinstance(out["optimizer"], torch.optim.AdamW) and out["optimizer"].defaults["lr"] == 5e-3
+    assert isinstance(out["lr_scheduler"]["scheduler"], torch.optim.lr_scheduler.LambdaLR)
+    assert out["lr_scheduler"]["interval"] == "epoch"
+    # a config without _partial_ (checkpoints written before the optimizer moved into the model) builds too
+    plain = {**optim, "optimizer": {k: v for k, v in optim["optimizer"].items() if k != "_partial_"}}
+    assert configure_optimization(plain, [p])["optimizer"].defaults["weight_decay"] == 0.01
+    assert "lr_scheduler" not in configure_optimization({**optim, "scheduler": None}, [p])
 
 
 def test_default_run_config():

@@ -2,7 +2,7 @@
 
 Without them a bad value fails late and far from its cause (`model.num_modes=0`: an IndexError in a
 min() over modes; `trainer.max_epochs=0`: OneCycleLR's "total_steps ... 0") or, worse, runs silently
-wrong (`optim.gradient_clip_val=-1` makes torch reverse every gradient; a negative loss weight makes
+wrong (`model.gradient_clip_val=-1` makes torch reverse every gradient; a negative loss weight makes
 the optimizer maximise that part of the loss). One small function per concern; `check_train_config`
 runs them all.
 """
@@ -26,7 +26,7 @@ def _number(value: Any) -> float | None:
     return float(value)
 
 
-def check_gradient_clip(value: Any, key: str = "optim.gradient_clip_val") -> None:
+def check_gradient_clip(value: Any, key: str = "model.gradient_clip_val") -> None:
     """None / 0 = no clipping; otherwise a finite number > 0 (torch scales by a negative value, i.e.
     turns gradient descent into ascent, without a word)."""
     if value is None:
@@ -82,7 +82,7 @@ def check_data_sample(sample: Mapping) -> None:
 
 def check_module_config(model: Mapping, loss: Mapping, optim: Mapping, num_modes: int) -> None:
     """What `ForecastModule` itself is given (also when built without train.py)."""
-    check_gradient_clip((optim or {}).get("gradient_clip_val"), "optim.gradient_clip_val")
+    check_gradient_clip((optim or {}).get("gradient_clip_val"), "model.gradient_clip_val")
     check_loss_weights(loss or {})
     check_num_modes(model or {}, {"num_modes": num_modes})
 
@@ -97,9 +97,9 @@ def check_train_config(cfg: Mapping) -> None:
     """All checks of a composed train.yaml (a plain mapping or a DictConfig; only the groups checked
     here are resolved, so it runs before Hydra's run folder exists)."""
     data = cfg.get("data") or {}
-    cfg = {key: _plain(cfg.get(key)) for key in ("optim", "trainer", "loss", "model", "module")}
-    optim, trainer = cfg["optim"], cfg["trainer"]
-    check_gradient_clip(optim.get("gradient_clip_val"), "optim.gradient_clip_val")
+    cfg = {key: _plain(cfg.get(key)) for key in ("trainer", "loss", "model", "module")}
+    model, trainer = cfg["model"], cfg["trainer"]
+    check_gradient_clip(model.get("gradient_clip_val"), "model.gradient_clip_val")
     check_gradient_clip(trainer.get("gradient_clip_val"), "trainer.gradient_clip_val")
     check_loss_weights(cfg.get("loss") or {})
     check_num_modes(cfg.get("model") or {}, cfg.get("module") or {})

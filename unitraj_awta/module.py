@@ -1,9 +1,9 @@
 """`ForecastModule`: the LightningModule that trains a forecasting model with a WTA-family objective.
 
 It owns no data and no loop: Lightning runs the loop, DDP, precision and checkpointing; the model
-(`cfg.model`), the objective (`cfg.loss`, with its WTA-family method under ``loss.weighting``) and the
-optimizer / schedule (`cfg.optim`) are `_target_`-instantiated from the composed config. The objective takes
-plain tensors; `loss_inputs` adapts a `Batch` and a `Prediction` to them. The method's schedule values
+(`cfg.model`, with its optimizer / schedule nested in it) and the objective (`cfg.loss`, with its
+WTA-family method under ``loss.weighting``) are `_target_`-instantiated from the composed config. The objective
+takes plain tensors; `loss_inputs` adapts a `Batch` and a `Prediction` to them. The method's schedule values
 (temperature, EWTA's n, DAC's depth, ...) are computed from the trainer's progress at every step, so a
 resumed run is exact; the method reports them and this module logs whatever it reports.
 """
@@ -37,6 +37,7 @@ from unitraj_awta.losses.objective import assignment_distance, effective_hypothe
 from unitraj_awta.losses.schedules import Progress
 from unitraj_awta.metrics import ForecastEvaluator
 from unitraj_awta.models.prediction import Prediction
+from unitraj_awta.optim import configure_optimization, split_model_config
 
 Tensor = torch.Tensor
 
@@ -103,9 +104,12 @@ class ForecastModule(L.LightningModule):
 
     Args:
         model: config of the model (``_target_`` ...); forward(Batch) -> Prediction, select_modes(pred, k).
+            Its optimisation keys (``optimizer``, ``scheduler``, ``scheduler_interval``, ``gradient_clip_val``:
+            conf/model/optim/) are split off into `optim` (`unitraj_awta.optim.split_model_config`).
         loss: config of a `MultiHypothesisLoss` (conf/loss: its settings, ``method`` and ``weighting``).
-        optim: ``{optimizer: {_target_...}, scheduler: {_target_...} | None, interval: epoch|step,
-            gradient_clip_val}``; the optimizer gets ``params=``, the scheduler ``optimizer=``.
+        optim: optimisation settings given apart from the model's (they win over the model's):
+            ``{optimizer: {_target_...}, scheduler: {_target_...} | None, scheduler_interval: epoch|step,
+            gradient_clip_val}``; the optimizer is called with the parameters, the scheduler with it.
         num_modes: hypotheses kept by ``model.select_modes`` for the metrics (6).
         miss_threshold: metres.
         breakdowns: validation metrics also per object type / trajectory type / Kalman bucket.
@@ -113,11 +117,12 @@ class ForecastModule(L.LightningModule):
         data: the data config of the run, kept in the checkpoint for evaluate.py and plots (unused here).
     """
 
-    def __init__(self, model: Mapping, loss: Mapping, optim: Mapping, num_modes: int = 6,
+    def __init__(self, model: Mapping, loss: Mapping, optim: Mapping | None = None, num_modes: int = 6,
                  miss_threshold: float = 2.0, breakdowns: bool = False, seed: int = 0,
                  data: Mapping | None = None) -> None:
         super().__init__()
-        model, loss, optim, data = _plain(model), _plain(loss), _plain(optim), _plain(data)
+        model, nested_optim = split_model_config(model)
+        loss, optim, data = _plain(loss), {**nested_optim, **(_plain(optim) or {})}, _plain(data)
         check_module_config(model, loss, optim, num_modes)  # names the key of a value that cannot train
         # plain containers only, so checkpoints load with weights_only=True
         self.save_hyperparameters({"model": model, "loss": loss, "optim": optim, "num_modes": num_modes,
@@ -142,8 +147,7 @@ class ForecastModule(L.LightningModule):
     @classmethod
     def from_config(cls, cfg: DictConfig) -> ForecastModule:
         """Build from a composed ``train.yaml`` config."""
-        return cls(model=cfg.model, loss=cfg.loss, optim=cfg.optim, data=cfg.data, seed=int(cfg.seed),
-                   **_plain(cfg.module))
+        return cls(model=cfg.model, loss=cfg.loss, data=cfg.data, seed=int(cfg.seed), **_plain(cfg.module))
 
     # ---------------------------------------------------------------- progress handed to the schedules
     def progress(self, batch_idx: int = 0) -> Progress:
@@ -296,14 +300,7 @@ class ForecastModule(L.LightningModule):
 
     # ---------------------------------------------------------------- optimisation
     def configure_optimizers(self) -> dict[str, Any]:
-        optim = self.hparams.optim
-        optimizer = instantiate(optim["optimizer"], params=list(self.parameters()))
-        out: dict[str, Any] = {"optimizer": optimizer}
-        if optim.get("scheduler"):
-            scheduler = instantiate(optim["scheduler"], optimizer=optimizer)
-            out["lr_scheduler"] = {"scheduler": scheduler, "interval": optim.get("interval", "epoch"),
-                                   "frequency": 1}
-        return out
+        return configure_optimization(self.hparams.optim, self.parameters())
 
 
 def load_module(ckpt_path: str | Path, map_location: str | torch.device = "cpu", **overrides) -> ForecastModule:

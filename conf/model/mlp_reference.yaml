@@ -1,5 +1,8 @@
 # A plain 3-layer MLP on the ego history + every 5th point of the first 64 polylines (issue 13): the
 # reference row any scene encoder should beat. Train it with loss=wta loss.regression=l2.
+defaults:
+  - optim: mlp_reference          # conf/model/optim/: optimizer, LR schedule, gradient clip
+  - _self_
 _target_: unitraj_awta.models.mlp_reference.MLPReference
 agent_feat_dim: ${data.agent_feat_dim}
 past_len: ${data.past_len}

@@ -1,4 +1,7 @@
 # MTR_wo_anchor (the aWTA setting): 6 queries from k-means intention points, NMS off. ~64 M parameters.
+defaults:
+  - optim: mtr          # conf/model/optim/: optimizer, LR schedule, gradient clip
+  - _self_
 _target_: unitraj_awta.models.mtr.MTR
 agent_feat_dim: ${data.agent_feat_dim}
 map_feat_dim: ${data.map_feat_dim}

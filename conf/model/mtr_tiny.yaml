@@ -1,5 +1,8 @@
 # MTR for CPU tests and smoke runs (~0.8 M parameters); same architecture as mtr.yaml
 # (6 queries, 6 decoder layers).
+defaults:
+  - optim: mtr_tiny          # conf/model/optim/: optimizer, LR schedule, gradient clip
+  - _self_
 _target_: unitraj_awta.models.mtr.MTR
 agent_feat_dim: ${data.agent_feat_dim}
 map_feat_dim: ${data.map_feat_dim}

@@ -3,9 +3,6 @@
 defaults:
   - mtr_tiny
   - _self_
-# null: train.py computes 64 k-means points per object type from the training cache once (stored beside
-# it as <train_dir>.intention_points_k64_seed0.npz, reused later); or a file from
-# `python -m data_prep intention-points --cache DIR --k 64 --output FILE`, which then wins
-intention_points: null
+intention_points: null    # as mtr_nms.yaml: k-means points of the training cache, or a file
 num_queries: 64
 nms: true

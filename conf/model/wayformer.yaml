@@ -2,6 +2,9 @@
 # d 256, 4 heads, feed-forward 4 d (GELU), 192 latents, 1 cross- + 2 self-attention encoder layers,
 # 8 decoder layers, 64 queries of which the first 6 are decoded, attention dropout 0.1.
 # 15,184,685 parameters at 39 / 29 features, 21 past / 60 future frames and 32 agents.
+defaults:
+  - optim: wayformer          # conf/model/optim/: optimizer, LR schedule, gradient clip
+  - _self_
 _target_: unitraj_awta.models.wayformer.Wayformer
 agent_feat_dim: ${data.agent_feat_dim}
 map_feat_dim: ${data.map_feat_dim}

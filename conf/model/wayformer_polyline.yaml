@@ -1,5 +1,8 @@
 # This project's earlier Wayformer with polyline map tokens (PointNet), at paper width: NOT the paper's
 # network (that is model=wayformer); its differences: unitraj_awta/models/wayformer_polyline.py. 15.15 M parameters.
+defaults:
+  - optim: wayformer          # conf/model/optim/: optimizer, LR schedule, gradient clip
+  - _self_
 _target_: unitraj_awta.models.wayformer_polyline.WayformerPolyline
 agent_feat_dim: ${data.agent_feat_dim}
 map_feat_dim: ${data.map_feat_dim}

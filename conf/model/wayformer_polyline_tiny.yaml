@@ -1,4 +1,7 @@
 # wayformer_polyline at CPU size (~0.26 M parameters): the earlier default CPU model, kept for comparisons.
+defaults:
+  - optim: wayformer_tiny          # conf/model/optim/: optimizer, LR schedule, gradient clip
+  - _self_
 _target_: unitraj_awta.models.wayformer_polyline.WayformerPolyline
 agent_feat_dim: ${data.agent_feat_dim}
 map_feat_dim: ${data.map_feat_dim}

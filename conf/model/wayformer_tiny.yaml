@@ -1,5 +1,8 @@
 # The paper's Wayformer architecture (model=wayformer, same layers, init and heads) at CPU size, for tests,
 # smoke runs and the default `python train.py`: d 64, 32 latents, 2 decoder layers, 16 queries (6 decoded).
+defaults:
+  - optim: wayformer_tiny          # conf/model/optim/: optimizer, LR schedule, gradient clip
+  - _self_
 _target_: unitraj_awta.models.wayformer.Wayformer
 agent_feat_dim: ${data.agent_feat_dim}
 map_feat_dim: ${data.map_feat_dim}

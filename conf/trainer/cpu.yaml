@@ -9,7 +9,7 @@ max_epochs: 10
 max_steps: -1
 deterministic: true
 benchmark: false
-gradient_clip_val: ${optim.gradient_clip_val}
+gradient_clip_val: ${model.gradient_clip_val}   # the model's (conf/model/optim/)
 gradient_clip_algorithm: norm
 check_val_every_n_epoch: 1
 log_every_n_steps: 10

@@ -2,24 +2,34 @@
 
 from __future__ import annotations
 
+import functools
 from pathlib import Path
 
 import numpy as np
 import torch
+from hydra import compose, initialize_config_dir
 from hydra.utils import instantiate
 from omegaconf import OmegaConf
 
 from unitraj_awta.models.intention_points import compute_intention_points, save_intention_points
+from unitraj_awta.optim import OPTIM_KEYS
 
-CONF = Path(__file__).resolve().parents[2] / "conf" / "model"
+CONF = Path(__file__).resolve().parents[2] / "conf"
 DATA = {"agent_feat_dim": 39, "map_feat_dim": 29, "future_len": 60, "past_len": 21}
 TINY = ("wayformer_tiny", "wayformer_polyline_tiny", "mtr_tiny")
 
 
+@functools.cache
+def _network(name: str) -> dict:
+    """The network part of conf/model/<name>.yaml composed as train.py composes it, interpolations kept."""
+    with initialize_config_dir(str(CONF), version_base="1.3"):
+        model = compose("train", [f"model={name}", "run_dir=/tmp/unused", "run_name=x"]).model
+    return {k: v for k, v in OmegaConf.to_container(model, resolve=False).items() if k not in OPTIM_KEYS}
+
+
 def model_config(name: str, data: dict | None = None, **overrides):
-    """The `model` node of conf/model/<name>.yaml with the data keys interpolated."""
-    cfg = OmegaConf.merge({"data": data or DATA}, {"model": OmegaConf.load(CONF / f"{name}.yaml")},
-                          {"model": overrides})
+    """The `model` node of conf/model/<name>.yaml (its network part) with the data keys interpolated."""
+    cfg = OmegaConf.merge({"data": data or DATA}, {"model": _network(name)}, {"model": overrides})
     return cfg.model
 
 

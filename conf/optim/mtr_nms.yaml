@@ -1,3 +1,0 @@
-# vanilla MTR (64 queries + NMS) trains exactly as MTR
-defaults:
-  - mtr

@@ -1,3 +1,0 @@
-# vanilla MTR at the CPU size trains exactly as mtr_tiny
-defaults:
-  - mtr_tiny

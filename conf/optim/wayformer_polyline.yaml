@@ -1,3 +1,0 @@
-# wayformer_polyline trains exactly as the paper's Wayformer
-defaults:
-  - wayformer
