@@ -21,6 +21,7 @@ from pathlib import Path
 
 import hydra
 import lightning as L
+import torch
 from hydra.core.hydra_config import HydraConfig
 from hydra.types import RunMode
 from hydra.utils import instantiate
@@ -90,6 +91,13 @@ def fill_intention_points(cfg: DictConfig, datamodule) -> None:
     cfg.model.intention_points = {name: pts.tolist() for name, pts in points.items()}
 
 
+def set_float_mode(cfg: DictConfig) -> None:
+    """``flush_denormal``: subnormal floats become zero on the CPU (conf/train.yaml says why). Called first:
+    torch's worker threads copy the mode of the thread that starts them, so it must be set before the
+    first parallel op; set later, only the main thread would flush."""
+    torch.set_flush_denormal(bool(cfg.get("flush_denormal", True)))
+
+
 def check_resume(ckpt_path: str | None, trainer_cfg) -> None:
     """A resume checkpoint must be sound (`verify_checkpoint`) and leave something to train."""
     if not ckpt_path:
@@ -111,6 +119,7 @@ def check_resume(ckpt_path: str | None, trainer_cfg) -> None:
 def train(cfg: DictConfig) -> dict:
     """Fit with `cfg` (a composed train.yaml); returns the final validation metrics (metrics.json)."""
     os.environ.setdefault("WANDB_MODE", "offline")
+    set_float_mode(cfg)
     check_train_config(cfg)
     check_resume(cfg.get("ckpt_path"), cfg.trainer)
     check_launch(cfg)

@@ -14,6 +14,10 @@ defaults:
   - experiment: null
 
 seed: 0
+# flush subnormal floats (< 1.2e-38) to zero on the CPU: aWTA's cold softmax gives the losing hypotheses
+# weights ~1e-40, and arithmetic on such numbers is ~20x slower on x86; a trained Wayformer-tiny step took
+# 1.56 CPU-s instead of 0.19 at T = 0.03 m (docs/performance.md). Values change by less than 1.2e-38.
+flush_denormal: true
 # resume: a checkpoint to continue from (optimizer, scheduler, epoch and step are restored; the loss
 # schedules are functions of epoch/step, so the run continues exactly as an uninterrupted one)
 ckpt_path: null
