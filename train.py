@@ -25,6 +25,7 @@ import torch
 from hydra.core.hydra_config import HydraConfig
 from hydra.types import RunMode
 from hydra.utils import instantiate
+from lightning.pytorch.loggers import Logger
 from omegaconf import DictConfig, OmegaConf
 
 from data_prep.splits import synthetic_split_maker
@@ -33,6 +34,7 @@ from unitraj_awta.config_checks import ConfigError, check_train_config
 from unitraj_awta.config_resolvers import register_resolvers
 from unitraj_awta.data.cache import CacheError
 from unitraj_awta.guards import NonFiniteError
+from unitraj_awta.history import HistoryLogger
 from unitraj_awta.module import ForecastModule
 
 log = logging.getLogger("train")
@@ -44,11 +46,11 @@ warnings.filterwarnings("ignore", message=r".*OneCycleLR. scheduler is using 'in
 register_resolvers()
 
 
-def build_logger(cfg: DictConfig):
-    """The configured Lightning logger, or False (``logger=none``)."""
-    if cfg.get("logger") is None:
-        return False
-    return instantiate(cfg.logger)
+def build_loggers(cfg: DictConfig) -> list[Logger]:
+    """The configured Lightning logger (none with ``logger=none``), then the run's `HistoryLogger`
+    (``<run_dir>/history.csv``, one row per epoch), which every run has."""
+    user = [instantiate(cfg.logger)] if cfg.get("logger") is not None else []
+    return [*user, HistoryLogger(cfg.run_dir)]
 
 
 def build_callbacks(cfg: DictConfig) -> list[L.Callback]:
@@ -131,18 +133,19 @@ def train(cfg: DictConfig) -> dict:
     datamodule = instantiate(cfg.data, prepare=synthetic_split_maker(OmegaConf.to_container(cfg.data, resolve=True)))
     fill_intention_points(cfg, datamodule)
     module = ForecastModule.from_config(cfg)
-    logger = build_logger(cfg)
-    trainer = instantiate(cfg.trainer, logger=logger, callbacks=build_callbacks(cfg), default_root_dir=str(run_dir))
+    loggers = build_loggers(cfg)
+    trainer = instantiate(cfg.trainer, logger=loggers, callbacks=build_callbacks(cfg), default_root_dir=str(run_dir))
     resolved = OmegaConf.to_container(cfg, resolve=True)
     if trainer.is_global_zero:  # what this run really used (.hydra/config.yaml keeps the interpolations)
         OmegaConf.save(resolved, run_dir / "resolved_config.yaml")
-    if logger:
+    for logger in loggers:
         logger.log_hyperparams(resolved)
     try:
         # weights_only: a resume checkpoint holds tensors and plain containers only
         trainer.fit(module, datamodule=datamodule, ckpt_path=cfg.ckpt_path, weights_only=True)
     finally:
-        _finish_logger(logger)
+        for logger in loggers:
+            _finish_logger(logger)
     metrics_file = run_dir / "metrics.json"
     metrics = json.loads(metrics_file.read_text()) if metrics_file.is_file() else {}
     if trainer.is_global_zero:
@@ -150,9 +153,9 @@ def train(cfg: DictConfig) -> dict:
     return metrics
 
 
-def _finish_logger(logger) -> None:
+def _finish_logger(logger: Logger) -> None:
     """Close the wandb run, so the next job of a sweep (same process) starts its own."""
-    if logger and type(logger).__name__ == "WandbLogger":
+    if type(logger).__name__ == "WandbLogger":
         import wandb
 
         if wandb.run is not None:

@@ -260,7 +260,7 @@ def run_settings(path: Path) -> dict:
     T0, rho = loss.get("T0", math.nan), float(loss.get("rho", math.nan))
     measured = isinstance(T0, str) or loss.get("cool_by") is not None
     if measured:  # T0=auto / cool_by: the values the run used, from its history (logged every epoch)
-        from unitraj_awta.module import read_history
+        from unitraj_awta.history import read_history
 
         last = (read_history(path / "history.csv") or [{}])[-1]
         T0, rho = last.get("T0", math.nan), last.get("rho", math.nan)
@@ -335,7 +335,7 @@ def ratio_table(table: dict, keys: list[tuple[str, str]]) -> str:
 
 
 def _histories(evals: dict, model: str, loss: str) -> list[list[dict]]:
-    from unitraj_awta.module import read_history
+    from unitraj_awta.history import read_history
 
     return [read_history(run_dir(model, loss, int(s[1:])) / "history.csv")
             for (m, lo, s) in evals if m == model and lo == loss]
@@ -348,7 +348,7 @@ def cmd_report(args: argparse.Namespace) -> int:
     import matplotlib.pyplot as plt
 
     from studies.references import attainable_gain
-    from unitraj_awta.module import read_history
+    from unitraj_awta.history import read_history
 
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)

@@ -21,8 +21,11 @@ def test_resume_matches_uninterrupted_run(tmp_path):
     straight = fit(tmp_path, "straight", f"loss={loss}")
     # the same run stopped after its first epoch (4 batches of 16), as if killed, then resumed
     first = fit(tmp_path, "first", f"loss={loss}", "trainer.max_steps=4")
-    assert history(first)[-1]["epoch"] == "0"
-    resumed = fit(tmp_path, "resumed", f"loss={loss}", f"ckpt_path={first / 'checkpoints' / 'last.ckpt'}")
+    assert [r["epoch"] for r in history(first)] == ["0"]
+    # resumed in its own folder: its history.csv continues (HistoryLogger), one row per epoch
+    resumed = fit(tmp_path, "first", f"loss={loss}", f"ckpt_path={first / 'checkpoints' / 'last.ckpt'}")
+    assert resumed == first and [r["epoch"] for r in history(resumed)] == ["0", "1"]
+    assert history(resumed)[0] == history(straight)[0] | {"train_epoch_s": history(resumed)[0]["train_epoch_s"]}
 
     a = torch.load(straight / "checkpoints" / "last.ckpt", weights_only=True)
     b = torch.load(resumed / "checkpoints" / "last.ckpt", weights_only=True)

@@ -95,6 +95,8 @@ class ForecastingMetrics(Metric):
 
     full_state_update = False
     higher_is_better = False
+    sums: Tensor  # [G, M] per-group sums of the SAMPLE_KEYS values (a metric state)
+    counts: Tensor  # [G] samples counted per group (a metric state)
 
     def __init__(self, group_names: Sequence[str] | None = None, num_modes: int = 6, **kwargs) -> None:
         super().__init__(**kwargs)
@@ -151,6 +153,11 @@ class ForecastEvaluator(nn.Module):
     ``object_type/VEHICLE/minFDE6``, ``trajectory_type/LEFT_TURN/miss_rate``, ``kalman/hard/count`` ...
     """
 
+    overall: ForecastingMetrics
+    by_object: ForecastingMetrics  # the three breakdowns exist with breakdowns=True only
+    by_trajectory: ForecastingMetrics
+    by_kalman: ForecastingMetrics
+
     def __init__(self, num_modes: int = 6, miss_threshold: float = 2.0, breakdowns: bool = False) -> None:
         super().__init__()
         self.num_modes, self.miss_threshold, self.breakdowns = num_modes, float(miss_threshold), breakdowns
@@ -181,4 +188,5 @@ class ForecastEvaluator(nn.Module):
 
     def reset(self) -> None:
         for m in self.children():
-            m.reset()
+            if isinstance(m, ForecastingMetrics):  # every child is one
+                m.reset()

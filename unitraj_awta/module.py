@@ -10,21 +10,21 @@ resumed run is exact; the method reports them and this module logs whatever it r
 
 from __future__ import annotations
 
-import csv
 import dataclasses
 import json
 import math
 import random
 import time
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sized
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import lightning as L
 import numpy as np
 import torch
 from hydra.utils import instantiate
 from lightning.pytorch.trainer.states import TrainerFn
+from lightning.pytorch.utilities.types import OptimizerLRScheduler
 from omegaconf import DictConfig, OmegaConf
 from torch.utils.data import DistributedSampler, RandomSampler
 from torchmetrics import MeanMetric, Metric
@@ -32,6 +32,7 @@ from torchmetrics import MeanMetric, Metric
 from unitraj_awta.checkpoints import verify_checkpoint
 from unitraj_awta.config_checks import check_module_config
 from unitraj_awta.data.batch import Batch
+from unitraj_awta.history import HistoryLogger
 from unitraj_awta.losses.hydra_config import build_objective
 from unitraj_awta.losses.objective import assignment_distance, effective_hypotheses
 from unitraj_awta.losses.schedules import Progress
@@ -83,6 +84,7 @@ class WinnerHistogram(Metric):
     """[K] counts of the winning hypothesis over an epoch, summed across processes."""
 
     full_state_update = False
+    counts: Tensor  # [K] long (a metric state; empty until the first update)
 
     def __init__(self, **kwargs) -> None:
         super().__init__(**kwargs)
@@ -137,8 +139,9 @@ class ForecastModule(L.LightningModule):
         self.winners = WinnerHistogram()
         #: overall (and breakdown) metrics of the last validation epoch, float64 values, synced across ranks
         self.last_val_metrics: dict[str, float] = {}
-        #: train loss mean, schedule values and lr of the epoch just validated (for history.csv)
-        self.epoch_summary: dict[str, float] = {}
+        #: the history.csv row of the epoch just validated: val metrics, epoch, global_step, train_loss, lr,
+        #: train_epoch_s and the method's schedule values (handed to the `HistoryLogger`s of the trainer)
+        self.epoch_record: dict[str, float] = {}
         self._schedule: dict[str, float] = {}
         self._lr = float("nan")
         self._epoch_start = float("nan")  # perf_counter() when this training epoch began
@@ -179,10 +182,10 @@ class ForecastModule(L.LightningModule):
         self._epoch_start = time.perf_counter()
         sampler = getattr(self.trainer.train_dataloader, "sampler", None)
         if isinstance(sampler, RandomSampler):  # DistributedSampler shuffles by (seed, epoch) itself
-            sampler.generator = torch.Generator().manual_seed(derived_seed(self.hparams.seed, self.current_epoch))
+            sampler.generator = torch.Generator().manual_seed(derived_seed(self.hparams["seed"], self.current_epoch))
 
     def on_train_batch_start(self, batch: Batch, batch_idx: int) -> None:
-        seed_all(derived_seed(self.hparams.seed, self.global_rank, self.current_epoch, batch_idx))
+        seed_all(derived_seed(self.hparams["seed"], self.global_rank, self.current_epoch, batch_idx))
 
     # ---------------------------------------------------------------- the objective on Batch / Prediction
     def objective(self, pred: Prediction, batch: Batch, progress: Progress | None) -> tuple[Tensor, dict[str, Any]]:
@@ -262,10 +265,11 @@ class ForecastModule(L.LightningModule):
         loaders = self.trainer.val_dataloaders
         loader = loaders[dataloader_idx] if isinstance(loaders, (list, tuple)) else loaders
         sampler = getattr(loader, "sampler", None)
-        if not isinstance(sampler, DistributedSampler) or getattr(loader, "batch_size", None) is None:
+        loader_batch_size = getattr(loader, "batch_size", None)
+        if not isinstance(sampler, DistributedSampler) or loader_batch_size is None:
             return keep
-        local = batch_idx * loader.batch_size + torch.arange(batch_size, device=self.device)
-        return sampler.rank + sampler.num_replicas * local < len(sampler.dataset)
+        local = batch_idx * loader_batch_size + torch.arange(batch_size, device=self.device)
+        return sampler.rank + sampler.num_replicas * local < len(cast(Sized, sampler.dataset))
 
     def on_validation_epoch_start(self) -> None:
         if self.trainer.state.fn == TrainerFn.FITTING and not self.trainer.sanity_checking:
@@ -277,7 +281,7 @@ class ForecastModule(L.LightningModule):
         if self.trainer.state.fn == TrainerFn.FITTING:
             loss, _ = self.objective(pred, batch, self.progress())
             self.val_loss.update(loss.detach(), weight=keep.sum().to(loss.dtype))
-        sel = self.model.select_modes(pred, k=self.hparams.num_modes)
+        sel = self.model.select_modes(pred, k=self.hparams["num_modes"])
         trajs = sel.trajs[..., 0:2].float()
         probs = sel.probabilities().float()
         values = self.evaluator.update(trajs, probs, batch, keep)
@@ -289,18 +293,27 @@ class ForecastModule(L.LightningModule):
         if self.trainer.state.fn == TrainerFn.FITTING:
             results["loss"] = float(self.val_loss.compute()) if self.val_loss.update_count else float("nan")
             self.val_loss.reset()
-            if not self.trainer.sanity_checking:
-                train_loss = float(self.train_loss.compute()) if self.train_loss.update_count else float("nan")
-                self.epoch_summary = {"train_loss": train_loss, "lr": self._lr, "train_epoch_s": self._train_epoch_s,
-                                      **self._schedule}
         self.last_val_metrics = results
         for key, value in results.items():
             # identical on every rank already; every rank logs so that ModelCheckpoint sees the monitor
             self.log(f"val/{key}", value, sync_dist=False)
+        if self.trainer.state.fn == TrainerFn.FITTING and not self.trainer.sanity_checking:
+            self._log_epoch_record(results)
+
+    def _log_epoch_record(self, results: Mapping[str, float]) -> None:
+        """One history row for the epoch just validated, to the trainer's `HistoryLogger`s (rank zero)."""
+        train_loss = float(self.train_loss.compute()) if self.train_loss.update_count else float("nan")
+        self.epoch_record = {**{k: v for k, v in results.items() if "/" not in k},
+                             "epoch": int(self.current_epoch), "global_step": int(self.global_step),
+                             "train_loss": train_loss, "lr": self._lr, "train_epoch_s": self._train_epoch_s,
+                             **self._schedule}
+        for logger in self.loggers:
+            if isinstance(logger, HistoryLogger):
+                logger.log_epoch(self.epoch_record)
 
     # ---------------------------------------------------------------- optimisation
-    def configure_optimizers(self) -> dict[str, Any]:
-        return configure_optimization(self.hparams.optim, self.parameters())
+    def configure_optimizers(self) -> OptimizerLRScheduler:
+        return cast(OptimizerLRScheduler, configure_optimization(self.hparams["optim"], self.parameters()))
 
 
 def load_module(ckpt_path: str | Path, map_location: str | torch.device = "cpu", **overrides) -> ForecastModule:
@@ -318,7 +331,7 @@ def datamodule_for(module: ForecastModule, overrides: Mapping[str, Any] | None =
     its data config, e.g. ``{"val_dir": "data/av2/val", "val_batch_size": 64}``. `prepare_for(data_cfg)`
     gives the datamodule's ``prepare`` hook (the entry point's, e.g. data_prep's synthetic split maker);
     with an explicit ``val_dir`` the config's synthetic block is dropped, so no split is generated."""
-    cfg = dict(module.hparams.data or {})
+    cfg = dict(module.hparams["data"] or {})
     if not cfg:
         raise ValueError("the checkpoint holds no data config; pass a full data config instead")
     overrides = {k: v for k, v in (overrides or {}).items() if v is not None}
@@ -330,48 +343,24 @@ def datamodule_for(module: ForecastModule, overrides: Mapping[str, Any] | None =
 
 
 class MetricsFileWriter(L.Callback):
-    """Writes ``metrics.json`` (the last validation's metrics, docs/method.md §4.3 keys) and appends one row per
-    validation epoch to ``history.csv`` in the run directory. Rank zero only; skips the sanity check.
+    """Writes ``metrics.json`` in the run directory: the last validation's metrics (docs/method.md §4.3 keys).
+    Rank zero only; skips the sanity check. (``history.csv``, one row per epoch, is the `HistoryLogger`'s.)
 
     metrics.json: ``minADE6``, ``minFDE6``, ``miss_rate``, ``brier_minFDE6`` (+ wADE6, wFDE6, loss, count),
     ``epoch`` (0-based index of the validated epoch) and ``global_step``.
     """
 
-    def __init__(self, run_dir: str | Path, filename: str = "metrics.json", history: str = "history.csv") -> None:
+    def __init__(self, run_dir: str | Path, filename: str = "metrics.json") -> None:
         self.run_dir = Path(run_dir)
-        self.filename, self.history = filename, history
+        self.filename = filename
 
-    def on_validation_end(self, trainer: L.Trainer, pl_module: ForecastModule) -> None:
+    def on_validation_end(self, trainer: L.Trainer, pl_module: L.LightningModule) -> None:
         if trainer.sanity_checking or not trainer.is_global_zero or trainer.state.fn != TrainerFn.FITTING:
             return
-        metrics = {k: v for k, v in pl_module.last_val_metrics.items() if "/" not in k}
+        last = cast(ForecastModule, pl_module).last_val_metrics
+        metrics = {k: v for k, v in last.items() if "/" not in k}
         record = {**metrics, "epoch": int(trainer.current_epoch), "global_step": int(trainer.global_step)}
         self.run_dir.mkdir(parents=True, exist_ok=True)
         tmp = self.run_dir / (self.filename + ".tmp")
         tmp.write_text(json.dumps(record, indent=2, sort_keys=True) + "\n")
         tmp.replace(self.run_dir / self.filename)
-        row = {**record, **pl_module.epoch_summary}
-        path = self.run_dir / self.history
-        fields = list(row)
-        if path.is_file():
-            with path.open() as f:
-                header = next(csv.reader(f), [])
-            fields = header + [k for k in row if k not in header]
-            if fields != header:  # a new column (e.g. a schedule value): rewrite with the wider header
-                rows = read_history(path)
-                with path.open("w", newline="") as f:
-                    w = csv.DictWriter(f, fieldnames=fields)
-                    w.writeheader()
-                    w.writerows(rows)
-        new = not path.is_file()
-        with path.open("a", newline="") as f:
-            w = csv.DictWriter(f, fieldnames=fields)
-            if new:
-                w.writeheader()
-            w.writerow(row)
-
-
-def read_history(path: str | Path) -> list[dict[str, float]]:
-    """Rows of a ``history.csv`` as floats (empty cells -> NaN)."""
-    with Path(path).open() as f:
-        return [{k: float(v) if v not in ("", None) else float("nan") for k, v in r.items()} for r in csv.DictReader(f)]

@@ -13,11 +13,13 @@ import math
 import sys
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any, cast
 
 import lightning as L
 import matplotlib
 import numpy as np
 import torch
+from lightning.pytorch.loggers import TensorBoardLogger, WandbLogger
 from matplotlib.figure import Figure
 
 from unitraj_awta.data.batch import Batch
@@ -117,10 +119,9 @@ class ValidationPlots(L.Callback):
         paths = save_sample_plots(batch, outputs["trajs"], outputs["probs"], self.out_dir, f"epoch{epoch:03d}",
                                   range(n))
         for logger in trainer.loggers:
-            name = type(logger).__name__
-            if name == "WandbLogger":
+            if isinstance(logger, WandbLogger):
                 logger.log_image(key="val/samples", images=[str(p) for p in paths], step=trainer.global_step)
-            elif name == "TensorBoardLogger":
+            elif isinstance(logger, TensorBoardLogger):
                 for j in range(n):
                     logger.experiment.add_figure(f"val/sample_{j}", sample_figure(batch, j, outputs["trajs"],
                                                                                   outputs["probs"]), epoch)
@@ -150,8 +151,8 @@ def training_curves_figure(rows: list[dict[str, float]], num_modes: int = 6) -> 
 
 
 def plot_training_curves(history: str | Path, out: str | Path, num_modes: int = 6) -> Path:
-    """Render a run's ``history.csv`` (written by `MetricsFileWriter`) to `out` (PNG)."""
-    from unitraj_awta.module import read_history
+    """Render a run's ``history.csv`` (written by `unitraj_awta.history.HistoryLogger`) to `out` (PNG)."""
+    from unitraj_awta.history import read_history
 
     rows = read_history(history)
     out = Path(out)
@@ -175,7 +176,7 @@ def render_checkpoint(ckpt_path: str | Path, n: int = 16, out: str | Path = "plo
         if len(paths) >= n:
             break
         batch = batch.to(device)
-        sel = module.model.select_modes(module.model(batch), k=module.hparams.num_modes)
+        sel = module.model.select_modes(module.model(batch), k=module.hparams["num_modes"])
         take = range(min(n - len(paths), batch.batch_size))
         paths += save_sample_plots(batch, sel.trajs, sel.probabilities(), out, "sample", take, start=len(paths))
     return paths
@@ -191,7 +192,7 @@ def main(argv: Sequence[str] | None = None) -> None:
     if not args.get("ckpt_path"):
         raise SystemExit("usage: python -m unitraj_awta.viz ckpt_path=CKPT [n=16] [out=DIR] [data.val_dir=...]\n"
                          "       python -m unitraj_awta.viz history=RUN/history.csv [out=curves.png]")
-    data = OmegaConf.to_container(args.get("data", OmegaConf.create({})))
+    data = cast("dict[str, Any]", OmegaConf.to_container(args.get("data", OmegaConf.create({}))))
     paths = render_checkpoint(args.ckpt_path, int(args.get("n", 16)), args.get("out", "plots"), data,
                               args.get("device", "cpu"))
     print(f"wrote {len(paths)} plots to {Path(args.get('out', 'plots')).resolve()}")

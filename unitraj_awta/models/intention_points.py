@@ -13,6 +13,7 @@ import os
 import warnings
 from collections.abc import Mapping, Sequence
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import torch
@@ -83,7 +84,7 @@ def save_intention_points(path: str | os.PathLike, points: dict[str, np.ndarray]
     """Write {type name: [k, 2]} (and `meta`, JSON-able) as an npz at exactly `path`, atomically: a
     temporary file in the same folder, renamed when complete (np.savez would append ".npz" to a name)."""
     path = Path(path)
-    arrays = {name: np.asarray(p, dtype=np.float32) for name, p in points.items()}
+    arrays: dict[str, Any] = {name: np.asarray(p, dtype=np.float32) for name, p in points.items()}
     if meta is not None:
         arrays[META_KEY] = np.array(json.dumps(meta, sort_keys=True))  # a unicode array: no pickle
     tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")

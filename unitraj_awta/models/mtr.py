@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import os
 from collections.abc import Mapping, Sequence
+from typing import cast
 
 import torch
 from torch import nn
@@ -52,6 +53,8 @@ class MTR(nn.Module):
         mlp_norm: norm of the decoder's MLPs, "batch" (MTR) or "layer" (see `MTRDecoder`).
     """
 
+    intention_points: Tensor  # [len(ObjectType), K, 2] buffer
+
     def __init__(self, agent_feat_dim: int, map_feat_dim: int, past_len: int, future_len: int,
                  intention_points: str | os.PathLike | Mapping | Sequence | None = None, num_queries: int = 6,
                  d_encoder: int = 256, encoder_layers: int = 6, encoder_heads: int = 8, encoder_knn: int = 16,
@@ -74,7 +77,7 @@ class MTR(nn.Module):
                                   map_hidden, map_layers, map_pre_layers, dropout, polyline_norm)
         self.decoder = MTRDecoder(d_encoder, future_len, d_decoder, d_map_decoder, decoder_layers,
                                   decoder_heads, dropout, num_base_polylines, num_waypoint_polylines,
-                                  tuple(float(v) for v in map_center_offset), traj_scale,
+                                  cast("tuple[float, float]", tuple(float(v) for v in map_center_offset)), traj_scale,
                                   int(self.intention_points.shape[1]), query_init, mlp_norm)
 
     @property

@@ -123,6 +123,8 @@ def nearest_to_waypoints(map_pos: Tensor, map_valid: Tensor, waypoints: Tensor, 
         chunk = wp[:, :, t:t + step]
         d = torch.cdist(chunk.reshape(B, -1, 2), pos).view(B, Q, chunk.shape[2], M).amin(2)
         dist = d if dist is None else torch.minimum(dist, d)
+    if dist is None:
+        raise ValueError(f"waypoints {tuple(waypoints.shape)}: no waypoint (W = 0)")
     dist = dist.masked_fill(~map_valid[:, None, :], float("inf"))
     k = min(k, M)
     top, idx = dist.topk(k, dim=-1, largest=False)
@@ -148,6 +150,9 @@ class MTRDecoder(nn.Module):
             B * K query rows) or "layer". Batch norm also amplifies what varies little across the batch
             but differs between the queries of a sample; LayerNorm does not.
     """
+
+    map_center_offset: Tensor  # [2] buffer, metres
+    channel_scale: Tensor  # [7] buffer (`channel_scale`)
 
     def __init__(self, in_dim: int, future_len: int, dim: int = 512, map_dim: int = 256, num_layers: int = 6,
                  num_heads: int = 8, dropout: float = 0.1, num_base_polylines: int = 256,
@@ -179,7 +184,7 @@ class MTRDecoder(nn.Module):
                                         for _ in range(num_layers))
         if map_dim != dim:
             self.map_query_content = nn.ModuleList(nn.Linear(dim, map_dim) for _ in range(num_layers))
-            self.map_query_pos = nn.Linear(dim, map_dim)
+            self.map_query_pos: nn.Module = nn.Linear(dim, map_dim)
         else:
             self.map_query_content = nn.ModuleList(nn.Identity() for _ in range(num_layers))
             self.map_query_pos = nn.Identity()

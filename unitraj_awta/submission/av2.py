@@ -22,8 +22,9 @@ from unitraj_awta.submission.common import normalized, sort_modes
 NUM_MODES = 6
 
 
-def build_av2_submission(scenario_ids: Sequence[str], track_ids: Sequence[str], trajs_world: np.ndarray,
-                         probs: np.ndarray, focal_track_ids: Mapping[str, str] | None = None) -> ChallengeSubmission:
+def build_av2_submission(scenario_ids: Sequence[str] | np.ndarray, track_ids: Sequence[str] | np.ndarray,
+                         trajs_world: np.ndarray, probs: np.ndarray,
+                         focal_track_ids: Mapping[str, str] | None = None) -> ChallengeSubmission:
     """A validated `ChallengeSubmission`.
 
     Args:

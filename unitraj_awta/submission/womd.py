@@ -29,8 +29,8 @@ def subsample(trajs: np.ndarray) -> np.ndarray:
     return trajs[..., STRIDE - 1::STRIDE, :]
 
 
-def build_womd_submission(scenario_ids: Sequence[str], track_ids: Sequence[str | int], trajs_world: np.ndarray,
-                          probs: np.ndarray, *, account_name: str, method_name: str,
+def build_womd_submission(scenario_ids: Sequence[str] | np.ndarray, track_ids: Sequence[str | int] | np.ndarray,
+                          trajs_world: np.ndarray, probs: np.ndarray, *, account_name: str, method_name: str,
                           authors: Sequence[str] = (), affiliation: str = "", description: str = "",
                           method_link: str = "", num_model_parameters: str = "",
                           uses_public_model_pretraining: bool = False) -> pb.MotionChallengeSubmission:
