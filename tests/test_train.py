@@ -42,13 +42,16 @@ def test_run_folder_metrics_and_checkpoints(trained):
     assert last["epoch"] == 1 and last["global_step"] == metrics["global_step"]
     assert (run / ".hydra" / "config.yaml").is_file()
     # one history row per epoch; the default loss is awta_auto (conf/loss/awta_auto.yaml): T0 measured on the
-    # first batches (the hypotheses' mean ADE, metres), then T = T0 * rho^epoch reaching T_end = 0.1 m at
-    # half of the 2 epochs, i.e. at epoch 1
+    # first batches (the hypotheses' mean ADE, metres), then T = T0 * rho^t with t the fractional epoch
+    # (batch b of n in epoch e: t = e + b / n), reaching T_end = 0.1 m at half of the 2 epochs (t = 1); the
+    # history holds each epoch's last step
     lines = (run / "history.csv").read_text().splitlines()
     header, rows = lines[0].split(","), [dict(zip(lines[0].split(","), r.split(","))) for r in lines[1:]]
     assert "temperature" in header and len(rows) == 2
     temps = [float(r["temperature"]) for r in rows]
-    assert temps[0] > 1.0 and temps[1] == pytest.approx(0.1, rel=1e-5)
+    T0, rho, n = float(rows[1]["T0"]), float(rows[1]["rho"]), int(rows[0]["global_step"])
+    assert T0 > 1.0 and T0 * rho == pytest.approx(0.1, rel=1e-5)
+    assert temps[1] == pytest.approx(T0 * rho ** (1 + (n - 1) / n), rel=1e-5) and temps[1] < 0.1 < temps[0]
     assert all(float(r["train_epoch_s"]) > 0 for r in rows)  # wall time of each epoch's training batches
     assert float(rows[1]["minFDE6"]) == pytest.approx(metrics["minFDE6"])
     assert sorted(p.name for p in (run / "plots").glob("*.png")) == [
