@@ -46,6 +46,7 @@ OBJECT_TYPES = {
     "CYCLIST": ObjectType.CYCLIST,
     "OTHER": ObjectType.OTHER,
 }  # anything else (TRAFFIC_CONE, TRAFFIC_BARRIER, TRAFFIC_OBJECT, ...) is OTHER
+_OBJECT_TYPE_VALUES = {name: int(t) for name, t in OBJECT_TYPES.items()}
 
 _P = PolylineType
 MAP_TYPES: dict[str, PolylineType] = {
@@ -96,15 +97,22 @@ def feature_id(key) -> int:
     return int.from_bytes(hashlib.blake2b(s.encode(), digest_size=8).digest(), "little") & (2 ** 63 - 1)
 
 
-def _points3(value, what: str) -> np.ndarray:
-    """[n, 3] float64 from a list / array of 2D or 3D points (z = 0 when absent)."""
+def _points(value, kind: str, key) -> np.ndarray:
+    """[n, 2] or [n, 3] float64 from a list / array of 2D or 3D points of the `kind` ("map feature",
+    "signal") `key`, which an error names."""
     arr = np.asarray(value, dtype=np.float64)
     if arr.size == 0:
         return np.zeros((0, 3))
     if arr.ndim == 1 and arr.shape[0] in (2, 3):  # a single point (stop sign position)
         arr = arr[None]
     if arr.ndim != 2 or arr.shape[1] not in (2, 3):
-        raise SceneError(f"{what}: expected [n, 2|3] points, got shape {arr.shape}")
+        raise SceneError(f"{kind} {key!r}: expected [n, 2|3] points, got shape {arr.shape}")
+    return arr
+
+
+def _points3(value, kind: str, key) -> np.ndarray:
+    """[n, 3] float64 from a list / array of 2D or 3D points (z = 0 when absent); see `_points`."""
+    arr = _points(value, kind, key)
     if arr.shape[1] == 2:
         arr = np.concatenate([arr, np.zeros((len(arr), 1))], axis=1)
     return arr
@@ -125,39 +133,97 @@ def _per_frame(state: dict, key: str, T: int, width: int, tid: str) -> np.ndarra
     raise SceneError(f"track {tid!r}: state {key!r} has shape {np.shape(state[key])}, expected ({T}, {width})")
 
 
+def _stacked(states: list[dict], key: str, T: int, width: int) -> np.ndarray | None:
+    """Every track's state[key] as [A, T, width] float64 in one go, when all are numeric arrays of one
+    shape that `_per_frame` accepts; else None (the per-track path then reads them, or says what is
+    wrong). A missing key is None too."""
+    try:
+        cols = [st[key] for st in states]
+        if all(type(c) is np.ndarray for c in cols) and len({c.shape for c in cols}) == 1:
+            arr = np.concatenate(cols).reshape((len(cols),) + cols[0].shape)  # np.stack, faster
+        else:
+            arr = np.stack(cols)
+    except (KeyError, ValueError, TypeError):
+        return None
+    if arr.dtype.kind not in "biuf" or arr.ndim < 2 or arr.shape[1] != T:
+        return None
+    arr = arr.reshape(arr.shape[0], T, -1).astype(np.float64, copy=False)
+    if arr.shape[2] == width:
+        return arr
+    if key == "position" and arr.shape[2] == 2:
+        return np.concatenate([arr, np.zeros(arr.shape[:2] + (1,))], axis=2)
+    return None
+
+
+def _tracks_stacked(tracks: dict, T: int) -> tuple[np.ndarray, ...] | None:
+    """(positions [A, T, 3], velocities [A, T, 2], headings [A, T], sizes [A, T, 3], valid [A, T] float64)
+    read for all tracks at once, or None where some track differs from the others (then `_tracks`
+    reads them one by one): the same values as the per-track path."""
+    states = [track["state"] for track in tracks.values()]
+    columns = [_stacked(states, key, T, width) for key, width in
+               (("position", 3), ("velocity", 2), ("heading", 1), ("valid", 1))]
+    if any(c is None for c in columns):
+        return None
+    with_size = sum("size" in st for st in states)
+    if with_size == len(states):
+        size = _stacked(states, "size", T, 3)
+    elif with_size:
+        return None
+    else:
+        size = np.zeros((len(states), T, 3))
+        for k, key in enumerate(("length", "width", "height")):
+            present = sum(key in st for st in states)
+            if present == len(states):
+                col = _stacked(states, key, T, 1)
+                if col is None:
+                    return None
+                size[:, :, k] = col[:, :, 0]
+            elif present:
+                return None
+    if size is None:
+        return None
+    pos, vel, head, valid = columns
+    return pos, vel, head[:, :, 0], size, valid[:, :, 0]
+
+
 def _tracks(tracks: dict, T: int) -> dict[str, np.ndarray]:
     A = len(tracks)
-    pos = np.zeros((A, T, 3))
-    vel = np.zeros((A, T, 2))
-    head = np.zeros((A, T))
-    size = np.zeros((A, T, 3))
-    valid = np.zeros((A, T), bool)
-    types = np.zeros(A, np.int8)
-    for i, (tid, track) in enumerate(tracks.items()):
-        tid = str(tid)
-        st = track["state"]
-        pos[i] = _per_frame(st, "position", T, 3, tid)
-        vel[i] = _per_frame(st, "velocity", T, 2, tid)
-        head[i] = _per_frame(st, "heading", T, 1, tid)[:, 0]
-        valid[i] = _per_frame(st, "valid", T, 1, tid)[:, 0] > 0.5
-        if "size" in st:  # older ScenarioNet files
-            size[i] = _per_frame(st, "size", T, 3, tid)
-        else:
-            for k, key in enumerate(("length", "width", "height")):
-                size[i, :, k] = _per_frame(st, key, T, 1, tid)[:, 0] if key in st else 0.0
-        types[i] = OBJECT_TYPES.get(str(track.get("type", "OTHER")), ObjectType.OTHER)
+    stacked = _tracks_stacked(tracks, T) if A else None
+    if stacked is not None:
+        pos, vel, head, size, valid_f = stacked
+        valid = valid_f > 0.5
+    else:
+        pos = np.zeros((A, T, 3))
+        vel = np.zeros((A, T, 2))
+        head = np.zeros((A, T))
+        size = np.zeros((A, T, 3))
+        valid = np.zeros((A, T), bool)
+        for i, (tid, track) in enumerate(tracks.items()):
+            tid = str(tid)
+            st = track["state"]
+            pos[i] = _per_frame(st, "position", T, 3, tid)
+            vel[i] = _per_frame(st, "velocity", T, 2, tid)
+            head[i] = _per_frame(st, "heading", T, 1, tid)[:, 0]
+            valid[i] = _per_frame(st, "valid", T, 1, tid)[:, 0] > 0.5
+            if "size" in st:  # older ScenarioNet files
+                size[i] = _per_frame(st, "size", T, 3, tid)
+            else:
+                for k, key in enumerate(("length", "width", "height")):
+                    size[i, :, k] = _per_frame(st, key, T, 1, tid)[:, 0] if key in st else 0.0
+    types = np.array([_OBJECT_TYPE_VALUES.get(str(track.get("type", "OTHER")), int(ObjectType.OTHER))
+                      for track in tracks.values()], np.int8).reshape(A)
     invalid = ~valid
-    pos[invalid] = 0.0
-    vel[invalid] = 0.0
-    head[invalid] = 0.0
-    size[invalid] = 0.0
+    for arr in (pos, vel, size):
+        np.copyto(arr, 0.0, where=invalid[:, :, None])
+    np.copyto(head, 0.0, where=invalid)
     return {"positions": pos.astype(np.float32), "velocities": vel.astype(np.float32),
             "headings": head.astype(np.float32), "sizes": size.astype(np.float32), "valid": valid,
             "object_type": types}
 
 
 def _map(features: dict) -> tuple[list[np.ndarray], list[int], list[int], int]:
-    """Polylines, types, ids of the map features we know; and how many were skipped."""
+    """Polylines ([n, 2|3] float64 each; `map_fields` adds z = 0 where absent), types, ids of the map
+    features we know; and how many were skipped."""
     polylines, types, ids = [], [], []
     skipped = 0
     for key, feat in features.items():
@@ -165,14 +231,14 @@ def _map(features: dict) -> tuple[list[np.ndarray], list[int], list[int], int]:
         if ptype is None:  # e.g. a type newer than this table: not guessable
             skipped += 1
             continue
-        what = f"map feature {key!r}"
+        line = feat.get("polyline")
         if ptype == PolylineType.STOP_SIGN and "position" in feat:
-            pts = _points3(feat["position"], what)
-        elif feat.get("polyline") is not None and len(feat["polyline"]) > 0:
+            pts = _points(feat["position"], "map feature", key)
+        elif line is not None and len(line) > 0:
             # lanes carry both a centerline ("polyline") and an outline ("polygon"): use the centerline
-            pts = _points3(feat["polyline"], what)
+            pts = _points(line, "map feature", key)
         elif feat.get("polygon") is not None:
-            pts = close_polygon(_points3(feat["polygon"], what))
+            pts = close_polygon(_points(feat["polygon"], "map feature", key))
         else:
             pts = np.zeros((0, 3))
         if len(pts) == 0:
@@ -196,7 +262,7 @@ def _signals(states: dict, T: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         stop = obj.get("stop_point")
         lanes.append(feature_id(lane if lane is not None else key))
         rows.append(row)
-        points.append(_points3(stop, f"signal {key!r}")[0] if stop is not None and len(stop) else np.zeros(3))
+        points.append(_points3(stop, "signal", key)[0] if stop is not None and len(stop) else np.zeros(3))
     S = len(lanes)
     return (np.asarray(lanes, np.int64).reshape(S),
             (np.stack(rows, 1) if S else np.zeros((T, 0))).astype(np.int8),

@@ -191,6 +191,8 @@ class Scene:
             raise SceneError(f"{where}: track {str(self.track_ids[i])!r}: unknown object type {self.object_type[i]}")
         for name in ("positions", "headings", "velocities", "sizes"):
             arr = getattr(self, name)
+            if np.isfinite(arr).all():  # the common case, without the slow per-frame reduction
+                continue
             finite = np.isfinite(arr).reshape(A, T, -1).all(-1)
             bad = self.valid & ~finite
             if bad.any():
@@ -220,6 +222,9 @@ class Scene:
 
 def polylines_to_arrays(polylines: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
     """Concatenate a list of [n_i, 2|3] polylines into (map_points [P, 3] float32, map_offsets [L+1])."""
+    if polylines and all(type(p) is np.ndarray and p.ndim == 2 and p.shape[1] in (2, 3) and p.dtype.char in "fd"
+                         for p in polylines):
+        return _stack_polylines(polylines)
     pts = []
     for p in polylines:
         p = np.asarray(p, dtype=np.float32).reshape(-1, p.shape[-1] if np.ndim(p) == 2 else 3)
@@ -231,6 +236,20 @@ def polylines_to_arrays(polylines: list[np.ndarray]) -> tuple[np.ndarray, np.nda
         offsets[1:] = np.cumsum([p.shape[0] for p in pts])
     points = np.concatenate(pts, axis=0) if pts else np.zeros((0, 3), np.float32)
     return points.astype(np.float32), offsets
+
+
+def _stack_polylines(polylines: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+    """`polylines_to_arrays` of float32 / float64 [n_i, 2|3] arrays, one copy per run of polylines of
+    the same width (the same values: each point rounded once to float32, z = 0 where absent)."""
+    counts = np.array([p.shape[0] for p in polylines], np.int64)
+    offsets = np.zeros(len(polylines) + 1, np.int64)
+    offsets[1:] = np.cumsum(counts)
+    width = np.array([p.shape[1] for p in polylines])
+    points = np.zeros((int(offsets[-1]), 3), np.float32)
+    bounds = [0, *(np.flatnonzero(width[1:] != width[:-1]) + 1).tolist(), len(polylines)]
+    for a, b in zip(bounds[:-1], bounds[1:]):
+        points[offsets[a]:offsets[b], :width[a]] = np.concatenate(polylines[a:b], axis=0)
+    return points, offsets
 
 
 def map_fields(polylines: list[np.ndarray], types, ids) -> dict[str, np.ndarray]:

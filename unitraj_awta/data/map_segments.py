@@ -8,6 +8,7 @@ offsets[i + 1]]). The rules that choose a sample's pieces are in `map_selection`
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
@@ -26,15 +27,22 @@ class MapSegments:
     offsets: np.ndarray
     types: np.ndarray
     center: np.ndarray
-    #: [G, 2] float64 bounding-circle centres (relative to `center`) and [G] radii, for a cheap
-    #: per-sample pre-selection before the exact distances
-    seg_centers: np.ndarray | None = None
-    seg_radii: np.ndarray | None = None
 
-    def __post_init__(self) -> None:
-        if self.seg_centers is None:
-            self.seg_centers, self.seg_radii = bounding_circles(self.points[:, :2].astype(np.float64),
-                                                                self.offsets)
+    @cached_property
+    def _circles(self) -> tuple[np.ndarray, np.ndarray]:
+        return bounding_circles(self.points[:, :2].astype(np.float64), self.offsets)
+
+    @property
+    def seg_centers(self) -> np.ndarray:
+        """[G, 2] float64 bounding-circle centres (relative to `center`), for a cheap per-sample
+        pre-selection before the exact distances (computed on first use: only the "resample" rule
+        reads them)."""
+        return self._circles[0]
+
+    @property
+    def seg_radii(self) -> np.ndarray:
+        """[G] float64 bounding-circle radii (see `seg_centers`)."""
+        return self._circles[1]
 
     @classmethod
     def empty(cls) -> MapSegments:
@@ -46,9 +54,17 @@ class MapSegments:
     def from_world(cls, points: np.ndarray, offsets: np.ndarray, types: np.ndarray, center: np.ndarray
                    ) -> MapSegments:
         """Pieces of world points [Q, 3] (offsets [G + 1], types [G]) stored relative to `center` [2]."""
-        rel = points.astype(np.float64)  # a copy
-        rel[:, :2] -= center
-        return cls(points=rel.astype(np.float32), offsets=offsets, types=types.astype(np.int8), center=center)
+        return cls.from_world_columns(points[:, 0], points[:, 1], points[:, 2], offsets, types, center)
+
+    @classmethod
+    def from_world_columns(cls, x: np.ndarray, y: np.ndarray, z: np.ndarray, offsets: np.ndarray,
+                           types: np.ndarray, center: np.ndarray) -> MapSegments:
+        """`from_world` of the points' columns x, y, z [Q] (x, y taken relative to `center` in float64)."""
+        rel = np.empty((x.shape[0], 3), np.float32)
+        rel[:, 0] = np.subtract(x, center[0], dtype=np.float64)
+        rel[:, 1] = np.subtract(y, center[1], dtype=np.float64)
+        rel[:, 2] = z
+        return cls(points=rel, offsets=offsets, types=types.astype(np.int8), center=center)
 
 
 def bounding_circles(xy: np.ndarray, offsets: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -130,15 +146,22 @@ def resample_polylines(points: np.ndarray, offsets: np.ndarray, spacing: float
 
 
 def scene_center(xy: np.ndarray) -> np.ndarray:
-    """[Q, 2] world points -> [2] their mean in whole metres (keeps the relative coordinates exact to
-    represent); the origin when there are none."""
-    return np.round(xy.mean(0), 0) if xy.shape[0] else np.zeros(2)
+    """[Q, 2] world points (C-ordered) -> [2] their mean in whole metres (keeps the relative coordinates
+    exact to represent); the origin when there are none.
+
+    The sums run point after point, as `xy.mean(0)` does along a C-ordered array's slow axis (numpy
+    sums pairwise along the fast axis only), in a fifth of its time."""
+    if not xy.shape[0]:
+        return np.zeros(2)
+    sums = np.array([np.cumsum(xy[:, 0])[-1], np.cumsum(xy[:, 1])[-1]])
+    return np.round(sums / xy.shape[0], 0)
 
 
-def segments_from_pieces(points: np.ndarray, pieces: list[np.ndarray], types: np.ndarray, center: np.ndarray
-                         ) -> MapSegments:
-    """MapSegments from world points [Q, 3] float64 and the point indices of each piece."""
+def segments_from_pieces(columns: tuple[np.ndarray, np.ndarray, np.ndarray], pieces: list[np.ndarray],
+                         types: np.ndarray, center: np.ndarray) -> MapSegments:
+    """MapSegments from world points (their columns x, y, z [Q] float64) and the point indices of each
+    piece."""
     counts = np.array([p.shape[0] for p in pieces], np.int64)
     offsets = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
-    return MapSegments.from_world(points[np.concatenate(pieces)] if pieces else np.zeros((0, 3)), offsets, types,
-                                  center)
+    idx = np.concatenate(pieces) if pieces else np.zeros(0, np.int64)
+    return MapSegments.from_world_columns(*(col[idx] for col in columns), offsets, types, center)

@@ -11,6 +11,7 @@ in docs/samples.md.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
@@ -73,12 +74,14 @@ class UnitrajPoints:
     """UniTraj's map points near some agents: for each kept point its polyline and its index `k` in
     that polyline as UniTraj's full preprocessing would number it, sorted by (polyline, k).
 
-    points: [Q, 3] float64 world; poly: [Q] scene polyline index; k: [Q];
+    x, y, z: [Q] float64 world coordinates; poly: [Q] scene polyline index; k: [Q];
     n_full: [L] points each scene polyline has in UniTraj's full map (0 for the types it drops);
     interpolated: [L] bool.
     """
 
-    points: np.ndarray
+    x: np.ndarray
+    y: np.ndarray
+    z: np.ndarray
     poly: np.ndarray
     k: np.ndarray
     n_full: np.ndarray
@@ -97,58 +100,116 @@ def _segment_distance(a: np.ndarray, b: np.ndarray, foci: np.ndarray) -> np.ndar
     return out
 
 
-def unitraj_points(scene: Scene, cfg, foci: np.ndarray, reach: float) -> UnitrajPoints:
-    """UniTraj's map points (see the module docstring) within `reach` metres of some point of `foci`
-    [n, 2] — computed only there: a link of raw points farther than `reach` from every focus is never
-    interpolated. The points kept are exactly those of the full map within reach (`reach` = inf: all)."""
+@dataclass
+class RawMap:
+    """A scene's raw map as UniTraj's point rules see it, whatever the agents: computed once per scene
+    (`raw_map`) and shared by every `unitraj_points` call on it (the split rule's growing radius).
+
+    pts: [P, 3] float64 world points; x, y, z: [P] float64 its columns (contiguous copies);
+    poly: [P] polyline of each point; k: [P] its index in that polyline; step: [P - 1] planar link
+    lengths (0 across polylines); gs: [P] planar arc length from the first point (a link across
+    polylines adds nothing); first, last: [L] first and last point of each polyline;
+    n_full: [L] points each polyline has in UniTraj's full map (0 for the types it drops);
+    interpolated: [L] bool; as_is: [P] bool, a point UniTraj keeps as it is; one_point: [P] bool, the
+    point of an interpolated one-point polyline; links: [E] the links i -> i + 1 inside interpolated
+    polylines; center: [2] the scene's map centre (`scene_center` of all its points).
+    """
+
+    pts: np.ndarray
+    x: np.ndarray
+    y: np.ndarray
+    z: np.ndarray
+    poly: np.ndarray
+    k: np.ndarray
+    step: np.ndarray
+    gs: np.ndarray
+    first: np.ndarray
+    last: np.ndarray
+    n_full: np.ndarray
+    interpolated: np.ndarray
+    as_is: np.ndarray
+    one_point: np.ndarray
+    links: np.ndarray
+    center: np.ndarray
+
+
+def _type_mask(types: np.ndarray, chosen: frozenset[int]) -> np.ndarray:
+    """[L] bool: which of `types` (PolylineType values) are in `chosen`."""
+    table = np.zeros(max(len(PolylineType), int(types.max(initial=0)) + 1), bool)
+    table[list(chosen)] = True
+    return table[types]
+
+
+def raw_map(scene: Scene, cfg) -> RawMap:
+    """The agent-independent part of UniTraj's map points on `scene` (see `RawMap`)."""
     types = scene.map_types.astype(np.int64)
     offsets = scene.map_offsets
     counts = np.diff(offsets)
     L = counts.shape[0]
-    known = np.isin(types, list(UNITRAJ_MAP_TYPES)) & (counts > 0)
-    interp = known & (np.isin(types, list(_UNITRAJ_ALWAYS_INTERPOLATED))
-                      | (np.isin(types, list(_UNITRAJ_LANES)) & (counts < cfg.max_points)))
+    known = _type_mask(types, UNITRAJ_MAP_TYPES) & (counts > 0)
+    interp = known & (_type_mask(types, _UNITRAJ_ALWAYS_INTERPOLATED)
+                      | (_type_mask(types, _UNITRAJ_LANES) & (counts < cfg.max_points)))
     pts = scene.map_points.astype(np.float64)
     P = pts.shape[0]
+    x, y, z = (np.ascontiguousarray(pts[:, c]) for c in range(3))
     poly_of_point = np.repeat(np.arange(L), counts)
     k_raw = np.arange(P) - offsets[:-1][poly_of_point]
-    d = np.diff(pts[:, :2], axis=0)
-    step = np.hypot(d[:, 0], d[:, 1])
+    step = np.hypot(np.diff(x), np.diff(y))
     same = poly_of_point[1:] == poly_of_point[:-1]
     step[~same] = 0.0
     gs = np.concatenate([[0.0], np.cumsum(step)])
     first, last = offsets[:-1], np.maximum(offsets[1:] - 1, offsets[:-1])
     length = np.where(counts > 0, gs[last] - gs[np.minimum(first, max(P - 1, 0))], 0.0)
-    sp = float(cfg.point_spacing)
-    n_interp = np.where(counts == 1, 1, np.ceil(length / sp).astype(np.int64))
+    n_interp = np.where(counts == 1, 1, np.ceil(length / float(cfg.point_spacing)).astype(np.int64))
     n_full = np.where(interp, n_interp, np.where(known, counts, 0))
+    interp_point = interp[poly_of_point]
+    return RawMap(pts=pts, x=x, y=y, z=z, poly=poly_of_point, k=k_raw, step=step, gs=gs, first=first, last=last,
+                  n_full=n_full, interpolated=interp, as_is=known[poly_of_point] & ~interp_point,
+                  one_point=interp_point & (counts[poly_of_point] == 1),
+                  links=np.flatnonzero(same & interp_point[:-1]),
+                  center=scene_center(pts[:, :2]))
+
+
+def focus_distances(r: RawMap, foci: np.ndarray) -> np.ndarray:
+    """[n, P] planar distance of every raw point to each of `foci` [n, 2]."""
+    return np.stack([np.hypot(r.x - f[0], r.y - f[1]) for f in foci]).reshape(len(foci), r.x.shape[0])
+
+
+def unitraj_points(scene: Scene, cfg, foci: np.ndarray, reach: float, raw: RawMap | None = None,
+                   near: np.ndarray | None = None) -> UnitrajPoints:
+    """UniTraj's map points (see the module docstring) within `reach` metres of some point of `foci`
+    [n, 2] — computed only there: a link of raw points farther than `reach` from every focus is never
+    interpolated. The points kept are exactly those of the full map within reach (`reach` = inf: all).
+    `raw`: `raw_map(scene, cfg)`, and `near`: [P] distance of each raw point to its nearest focus,
+    when the caller already has them."""
+    r = raw_map(scene, cfg) if raw is None else raw
+    P = r.pts.shape[0]
+    sp = float(cfg.point_spacing)
     finite = np.isfinite(reach)
+    links = r.links
     if finite and P:
-        point_near = np.full(P, np.inf)
-        for f in foci:
-            point_near = np.minimum(point_near, np.hypot(pts[:, 0] - f[0], pts[:, 1] - f[1]))
+        point_near = focus_distances(r, foci).min(0, initial=np.inf) if near is None else near
         point_ok = point_near <= reach
-    else:
-        point_ok = np.ones(P, bool)
-    # raw polylines: their own points within reach
-    raw_sel = np.flatnonzero(point_ok & known[poly_of_point] & ~interp[poly_of_point])
-    parts = [(pts[raw_sel], poly_of_point[raw_sel], k_raw[raw_sel])]
-    # one-point interpolated polylines stay one point
-    one = np.flatnonzero(point_ok & interp[poly_of_point] & (counts[poly_of_point] == 1))
-    parts.append((pts[one], poly_of_point[one], np.zeros(one.shape[0], np.int64)))
-    # the other interpolated ones: the k whose arc position falls on a link within reach
-    if finite:
         # a link is no nearer than its nearer end minus its length: the exact distance only for the rest
-        links = np.flatnonzero(same & interp[poly_of_point[:-1]]
-                               & (np.minimum(point_near[:-1], point_near[1:]) - step <= reach))
-        links = links[_segment_distance(pts[links, :2], pts[links + 1, :2], foci) <= reach]
+        links = links[np.minimum(point_near[links], point_near[links + 1]) - r.step[links] <= reach]
+        links = links[_segment_distance(r.pts[links, :2], r.pts[links + 1, :2], foci) <= reach]
+        # raw polylines: their own points within reach; one-point interpolated polylines stay one point
+        raw_sel = np.flatnonzero(point_ok & r.as_is)
+        one = np.flatnonzero(point_ok & r.one_point)
     else:
-        links = np.flatnonzero(same & interp[poly_of_point[:-1]])
+        raw_sel, one = np.flatnonzero(r.as_is), np.flatnonzero(r.one_point)
+    polys = [r.poly[raw_sel], r.poly[one]]
+    ks = [r.k[raw_sel], np.zeros(one.shape[0], np.int64)]
+    sources = [raw_sel, one]
+    # the other interpolated ones: the k whose arc position falls on a link within reach
+    j = np.zeros(0, np.int64)
+    q = np.zeros(0)
     if links.size:
-        lp = poly_of_point[links]
+        gs, first, last = r.gs, r.first, r.last
+        lp = r.poly[links]
         s0 = gs[first[lp]]
         lo = np.maximum(np.floor((gs[links] - s0) / sp).astype(np.int64) - 1, 0)
-        hi = np.minimum(np.ceil((gs[links + 1] - s0) / sp).astype(np.int64) + 1, n_full[lp] - 1)
+        hi = np.minimum(np.ceil((gs[links + 1] - s0) / sp).astype(np.int64) + 1, r.n_full[lp] - 1)
         # the k ranges of consecutive links overlap (by the margin): merge them, so no k repeats
         new = np.ones(links.shape[0], bool)
         new[1:] = (lp[1:] != lp[:-1]) | (lo[1:] > hi[:-1] + 1)
@@ -165,17 +226,31 @@ def unitraj_points(scene: Scene, cfg, foci: np.ndarray, reach: float) -> Unitraj
         ok = np.zeros(P, bool)
         ok[links] = True
         keep = ok[j]
-        j, q, cand_poly, cand_k = j[keep], q[keep], cand_poly[keep], cand_k[keep]
+        j, q = j[keep], q[keep]
+        polys.append(cand_poly[keep])
+        ks.append(cand_k[keep])
+    # each part is sorted by (polyline, k) and holds polylines of its own: a stable sort by polyline
+    # merges them into (polyline, k) order
+    poly = np.concatenate(polys).astype(np.int64)
+    order = np.argsort(poly, kind="stable")
+    n_copied = raw_sel.shape[0] + one.shape[0]
+    at = np.empty(poly.shape[0], np.int64)
+    at[order] = np.arange(poly.shape[0])  # where each part's point goes
+    copied = np.concatenate(sources)
+    if j.size:
         nxt = j + 1
-        denom = gs[nxt] - gs[j]
-        t = np.divide(q - gs[j], denom, out=np.zeros_like(q), where=denom > 0)[:, None]
-        parts.append((pts[j] * (1 - t) + pts[nxt] * t, cand_poly, cand_k))
-    points = np.concatenate([p[0] for p in parts]) if parts else np.zeros((0, 3))
-    poly = np.concatenate([p[1] for p in parts]).astype(np.int64)
-    k = np.concatenate([p[2] for p in parts]).astype(np.int64)
-    order = np.lexsort((k, poly))
-    return UnitrajPoints(points=points[order], poly=poly[order], k=k[order], n_full=n_full,
-                         interpolated=interp)
+        denom = r.gs[nxt] - r.gs[j]
+        t = np.divide(q - r.gs[j], denom, out=np.zeros_like(q), where=denom > 0)
+        u = 1 - t
+    columns = []
+    for col in (r.x, r.y, r.z):  # column by column: contiguous gathers
+        out = np.empty(poly.shape[0])
+        out[at[:n_copied]] = col[copied]
+        if j.size:
+            out[at[n_copied:]] = col.take(j) * u + col.take(nxt) * t
+        columns.append(out)
+    return UnitrajPoints(*columns, poly=poly[order], k=np.concatenate(ks).astype(np.int64)[order],
+                         n_full=r.n_full, interpolated=r.interpolated)
 
 
 def points_ahead(origins: np.ndarray, center_offset) -> np.ndarray:
@@ -216,14 +291,15 @@ def select_box(scene: Scene, cfg, origins: np.ndarray) -> tuple[MapSegments, lis
     r = float(cfg.map_range)
     focus = points_ahead(origins, cfg.center_offset)
     # only the map within reach of some agent's box is computed (the box fits in a circle of r√2)
-    up = unitraj_points(scene, cfg, focus, r * np.sqrt(2.0) + 1e-3)
+    raw = raw_map(scene, cfg)
+    up = unitraj_points(scene, cfg, focus, r * np.sqrt(2.0) + 1e-3, raw)
     pieces: dict[tuple[int, int, int], int] = {}
     piece_points: list[np.ndarray] = []
     piece_types: list[int] = []
     chosen_per_agent = []
     ax, ay = cfg.center_offset
     for origin in origins:
-        local = to_agent_frame(up.points[:, :2], origin)
+        local = to_agent_frame(np.stack([up.x, up.y], axis=1), origin)
         inside = (np.abs(local[:, 0] - ax) < r) & (np.abs(local[:, 1] - ay) < r)
         pos = np.flatnonzero(inside)
         if pos.size == 0:
@@ -252,8 +328,7 @@ def select_box(scene: Scene, cfg, origins: np.ndarray) -> tuple[MapSegments, lis
                 piece_types.append(int(scene.map_types[key[0]]))
             ids[j] = g
         chosen_per_agent.append(ids)
-    center = scene_center(scene.map_points[:, :2].astype(np.float64))
-    segs = segments_from_pieces(up.points, piece_points, np.array(piece_types, np.int64), center)
+    segs = segments_from_pieces((up.x, up.y, up.z), piece_points, np.array(piece_types, np.int64), raw.center)
     return segs, chosen_per_agent
 
 
@@ -283,33 +358,79 @@ def split_pieces(points: np.ndarray, offsets: np.ndarray, break_distance: float,
     return piece_offsets.astype(np.int64), poly_of_point[p_start] if p_start.size else np.zeros(0, np.int64)
 
 
-def _pieces_of_points(up: UnitrajPoints, scene: Scene, cfg) -> tuple[np.ndarray, np.ndarray]:
-    """Split-rule piece of every point of `up` as a global sort key (polyline, rank), and whether the
-    piece is complete (all its points are in `up`). [Q] int64, [Q] bool."""
+def _raw_pieces(r: RawMap, cfg) -> tuple[np.ndarray, np.ndarray]:
+    """Split-rule piece of every point UniTraj keeps as it is (raw polylines: the rule on all their
+    points, cheap without interpolation): its rank among its polyline's pieces and that piece's size,
+    [P] int64 each (0 for the other points). The pieces of `split_pieces`, on the whole raw map."""
+    P, M = r.x.shape[0], cfg.max_points
+    rank, size = np.zeros(P, np.int64), np.zeros(P, np.int64)
+    sel = np.flatnonzero(r.as_is)  # whole polylines, in order
+    if not sel.size:
+        return rank, size
+    dx, dy = np.diff(r.x), np.diff(r.y)
+    brk = np.ones(P, bool)  # a polyline's first point, or a gap (`split_pieces`' planar norm)
+    brk[1:] = (np.sqrt(dx * dx + dy * dy) > cfg.break_distance) | (r.poly[1:] != r.poly[:-1])
+    run_start = np.flatnonzero(brk[sel])
+    run_len = np.diff(np.append(run_start, sel.shape[0]))
+    run = np.repeat(np.arange(run_start.shape[0]), run_len)
+    piece_in_run = (np.arange(sel.shape[0]) - run_start[run]) // M
+    # pieces of the polyline's earlier runs
+    n_piece = -(-run_len // M)
+    before = np.cumsum(n_piece) - n_piece
+    run_poly = r.poly[sel[run_start]]
+    before -= before[np.searchsorted(run_poly, run_poly)]
+    rank[sel] = before[run] + piece_in_run
+    size[sel] = np.minimum(M, run_len[run] - piece_in_run * M)
+    return rank, size
+
+
+def _first_radius(r: RawMap, raw_size: np.ndarray, dist: np.ndarray, rho: float, cfg) -> float:
+    """The first radius of the split rule's doubling sequence (from `rho`) worth computing, given the
+    distances `dist` [n, P] of the raw points to each agent's point ahead: a radius is skipped while
+    the pieces some focus would find inside it, estimated from the raw map (a raw point counts as
+    1 / its piece's size, an interpolated link as its length / a piece's length), fall short of 80 %
+    of `max_polylines`. The choice only saves work: any radius gives the same pieces (see
+    `select_split`)."""
+    per_point = np.where(r.as_is, 1.0 / np.maximum(raw_size, 1), 0.0) + r.one_point
+    per_point[r.links] += r.step[r.links] / (cfg.max_points * cfg.point_spacing)  # a link at its start
+    wanted = 0.8 * cfg.max_polylines
+    for d in dist:
+        far = float(d.max(initial=0.0))
+        while rho < far and np.sum(per_point, where=d <= rho) < wanted:
+            rho *= 2.0
+    return rho
+
+
+class _Pieces(NamedTuple):
+    """The split-rule pieces of some `UnitrajPoints`, each a run of them: start [G] (first point),
+    counts [G], inv [Q] (piece of each point), complete [G] (all the piece's points are there)."""
+
+    start: np.ndarray
+    counts: np.ndarray
+    inv: np.ndarray
+    complete: np.ndarray
+
+
+def _pieces_of_points(up: UnitrajPoints, scene: Scene, raw_rank: np.ndarray, raw_size: np.ndarray, cfg
+                      ) -> _Pieces:
+    """Split-rule piece of every point of `up` (`raw_rank`, `raw_size`: `_raw_pieces`)."""
     P = cfg.max_points
-    Q = up.points.shape[0]
-    rank = np.zeros(Q, np.int64)
-    size = np.zeros(Q, np.int64)
+    Q = up.x.shape[0]
     lazy = up.interpolated[up.poly]
+    raw_point = scene.map_offsets[up.poly] + up.k  # meaningful where not lazy
+    raw_point[lazy] = 0
     # interpolated polylines (consecutive points <= spacing <= break_distance apart): chunks of P by k
-    rank[lazy] = up.k[lazy] // P
-    size[lazy] = np.minimum(P, up.n_full[up.poly[lazy]] - rank[lazy] * P)
-    # raw polylines: the rule on all their points (cheap: no interpolation)
-    raw_polys = np.unique(up.poly[~lazy])
-    if raw_polys.size:
-        point_idx, offs = gather_segments(scene.map_offsets, raw_polys)
-        piece_offsets, piece_poly = split_pieces(scene.map_points[point_idx].astype(np.float64), offs,
-                                                 cfg.break_distance, P)
-        piece_sizes = np.diff(piece_offsets)
-        first_piece = np.searchsorted(piece_poly, np.arange(raw_polys.shape[0]))
-        raw_q = np.flatnonzero(~lazy)
-        which = np.searchsorted(raw_polys, up.poly[raw_q])
-        g = np.searchsorted(piece_offsets, offs[which] + up.k[raw_q], side="right") - 1
-        rank[raw_q] = g - first_piece[which]
-        size[raw_q] = piece_sizes[g]
+    rank = np.where(lazy, up.k // P, raw_rank[raw_point])
+    size = np.where(lazy, np.minimum(P, up.n_full[up.poly] - rank * P), raw_size[raw_point])
+    # points sorted by (polyline, k) and ranks growing with k: a piece's points are one run
     key = up.poly * (int(up.n_full.max(initial=0)) + 1) + rank
-    _, inv, have = np.unique(key, return_inverse=True, return_counts=True)
-    return key, have[inv] == size
+    if np.any(key[1:] < key[:-1]):
+        raise AssertionError("map points out of (polyline, k) order")
+    new = np.ones(Q, bool)
+    new[1:] = key[1:] != key[:-1]
+    start = np.flatnonzero(new)
+    counts = np.diff(np.append(start, Q))
+    return _Pieces(start, counts, np.cumsum(new) - 1, counts == size[start])
 
 
 def select_split(scene: Scene, cfg, origins: np.ndarray) -> tuple[MapSegments, list[np.ndarray]]:
@@ -323,20 +444,24 @@ def select_split(scene: Scene, cfg, origins: np.ndarray) -> tuple[MapSegments, l
     D = (cfg.max_points - 1) * max(cfg.break_distance, cfg.point_spacing)
     rho = 2.0 * float(cfg.map_range)
     lazy_ok = cfg.point_spacing <= cfg.break_distance
+    raw = raw_map(scene, cfg)
+    raw_rank, raw_size = _raw_pieces(raw, cfg)
+    dist = focus_distances(raw, focus)
+    near = dist.min(0, initial=np.inf)
+    if lazy_ok:
+        rho = _first_radius(raw, raw_size, dist, rho, cfg)
     while True:
         reach = rho + D if lazy_ok else np.inf
-        up = unitraj_points(scene, cfg, focus, reach)
-        covers_all = up.points.shape[0] == int(up.n_full.sum())
-        key, complete = _pieces_of_points(up, scene, cfg)
-        ukey, start, inv = np.unique(key, return_index=True, return_inverse=True)
-        counts = np.bincount(inv, minlength=ukey.shape[0])
-        full = np.bincount(inv, weights=complete.astype(np.float64), minlength=ukey.shape[0]) > 0
-        mids = np.stack([np.bincount(inv, weights=up.points[:, c], minlength=ukey.shape[0])
-                         / np.maximum(counts, 1) for c in (0, 1)], axis=1)
+        up = unitraj_points(scene, cfg, focus, reach, raw, near)
+        covers_all = up.x.shape[0] == int(up.n_full.sum())
+        pieces = _pieces_of_points(up, scene, raw_rank, raw_size, cfg)
+        G = pieces.start.shape[0]
+        mids = np.stack([np.bincount(pieces.inv, weights=col, minlength=G)
+                         / np.maximum(pieces.counts, 1) for col in (up.x, up.y)], axis=1)
         chosen, enough = [], True
         for f in focus:
             d = np.hypot(mids[:, 0] - f[0], mids[:, 1] - f[1])
-            d[~full] = np.inf  # an incomplete piece is farther than rho
+            d[~pieces.complete] = np.inf  # an incomplete piece is farther than rho
             if not covers_all and np.count_nonzero(d <= rho) < cfg.max_polylines:
                 enough = False
                 break
@@ -346,10 +471,9 @@ def select_split(scene: Scene, cfg, origins: np.ndarray) -> tuple[MapSegments, l
             break
         rho *= 2.0
     used = np.unique(np.concatenate(chosen)) if chosen else np.zeros(0, np.int64)
-    order = np.argsort(inv, kind="stable")  # points grouped by piece, in (polyline, k) order
-    bounds = np.concatenate([[0], np.cumsum(counts)])
-    pieces = [order[bounds[g]:bounds[g + 1]] for g in used]
-    center = scene_center(scene.map_points[:, :2].astype(np.float64))
-    types = scene.map_types[up.poly[start[used]]].astype(np.int64)
-    segs = segments_from_pieces(up.points, pieces, types, center)
+    bounds = np.concatenate([[0], np.cumsum(pieces.counts)])
+    point_idx, offsets = gather_segments(bounds, used)
+    types = scene.map_types[up.poly[pieces.start[used]]].astype(np.int64)
+    segs = MapSegments.from_world_columns(up.x[point_idx], up.y[point_idx], up.z[point_idx], offsets, types,
+                                          raw.center)
     return segs, [np.searchsorted(used, c) for c in chosen]
