@@ -12,7 +12,7 @@ import pytest
 
 from data_prep.scenarionet import ScenarioNetSource, feature_id, scene_from_scenarionet
 from data_prep.source import Failure
-from unitraj_awta.scene import ObjectType, PolylineType, Scene, SignalState, TrackRole
+from unitraj_awta.scene import ObjectType, PolylineType, Scene, SignalState, TrackRole, polylines_to_arrays
 
 DB = Path("/work/shared/data/scenarionet/nuscenes_mini")
 FILES = ["sd_nuscenes_v1.0-mini_scene-1094.pkl", "sd_nuscenes_v1.0-mini_scene-1100.pkl"]
@@ -134,6 +134,54 @@ def test_dtypes_and_shapes_are_normalised():
     assert s.signal_lane_ids.tolist() == [100]
     assert s.signal_states[:, 0].tolist() == [SignalState.GO] * 12 + [SignalState.STOP] * 10 + [0] * 8
     np.testing.assert_allclose(s.signal_points, [[20, 0, 0]])
+
+
+def _scene_arrays(s: Scene) -> dict[str, np.ndarray]:
+    return {name: getattr(s, name) for name in ("positions", "velocities", "headings", "sizes", "valid",
+                                                "object_type", "map_points", "map_offsets")}
+
+
+def test_tracks_and_map_read_at_once_equal_the_one_by_one_reading():
+    """The reader stacks the tracks' states and the map in whole-scene operations when the tracks are
+    alike; a track shaped otherwise sends it down the per-track path: the same bytes either way."""
+    with open(DB / FILES[0], "rb") as f:
+        sd = pickle.load(f)
+    for t in sd["tracks"].values():  # values in invalid frames, which the reader must zero
+        st = t["state"]
+        for key in ("position", "velocity", "heading", "length"):
+            st[key][st["valid"] <= 0.5] = 7.0
+    fast = _scene_arrays(scene_from_scenarionet(sd))
+    assert not fast["sizes"][~fast["valid"]].any()
+    # what either path must give: each state rounded once to float32, zero in invalid frames
+    valid = np.stack([t["state"]["valid"] > 0.5 for t in sd["tracks"].values()])
+    assert fast["valid"].tolist() == valid.tolist()
+    for name, key in (("positions", "position"), ("velocities", "velocity"), ("headings", "heading")):
+        raw = np.stack([t["state"][key] for t in sd["tracks"].values()]).astype(np.float32)
+        want = np.where(valid.reshape(valid.shape + (1,) * (raw.ndim - 2)), raw, np.float32(0))
+        assert fast[name].tobytes() == want.tobytes(), name
+    tid = next(iter(sd["tracks"]))
+    st = sd["tracks"][tid]["state"]
+    st["heading"] = st["heading"].reshape(-1, 1)  # [T, 1] here, [T] elsewhere: accepted, not stackable
+    st["position"] = st["position"].tolist()  # a list, read as an array
+    for feat in sd["map_features"].values():  # lists of 2D points: padded with z = 0 as before
+        if feat.get("polyline") is not None and np.shape(feat["polyline"])[1:] == (2,):
+            feat["polyline"] = np.asarray(feat["polyline"], np.float32)
+            break
+    slow = _scene_arrays(scene_from_scenarionet(sd))
+    for name, arr in fast.items():
+        assert arr.dtype == slow[name].dtype and arr.tobytes() == slow[name].tobytes(), name
+
+
+def test_polylines_to_arrays_is_one_rounding_per_point_whatever_the_path():
+    rng = np.random.default_rng(0)
+    lines = [rng.normal(size=(n, w)) * 1e3 for n, w in ((3, 2), (4, 2), (1, 3), (0, 2), (5, 3), (2, 2))]
+    lines[4] = lines[4].astype(np.float32)
+    fast_pts, fast_offs = polylines_to_arrays(lines)
+    # an integer polyline sends the list down the general, polyline-by-polyline path
+    slow_pts, slow_offs = polylines_to_arrays([*lines, np.array([[1, 2, 3]])])
+    assert fast_pts.dtype == np.float32 and fast_pts.tobytes() == slow_pts[:-1].tobytes()
+    assert fast_offs.tolist() == slow_offs[:-1].tolist() == [0, 3, 7, 8, 8, 13, 15]
+    assert not fast_pts[:7, 2].any() and fast_pts[7, 2] == np.float32(lines[2][0, 2])
 
 
 def test_current_index_defaults_by_dataset():

@@ -30,6 +30,7 @@ import pytest
 from data_prep.presets import sample_config
 from data_prep.scenarionet import ScenarioNetSource
 from tests.helpers.known_scenes import straight_scene
+from unitraj_awta.data import unitraj_map
 from unitraj_awta.data.samples import SampleConfig, build_samples, path_length
 from unitraj_awta.data.unitraj_map import interpolate_from_start, split_pieces
 from unitraj_awta.scene import ObjectType, PolylineType, polylines_to_arrays
@@ -122,6 +123,28 @@ def test_whole_scene_filter_selects_unitraj_agents(ref, scenes, tmp_path):
     assert differs >= 1  # the window rule is a different rule (1 scene of 51 here; docs/samples.md)
 
 
+@needs_db
+def test_map_near_the_agents_and_the_first_radius_change_no_byte(scenes, monkeypatch):
+    """Both rules compute UniTraj's map points only within reach of the agents, and the split rule
+    starts its radius from an estimate: the scene's pieces and each sample's choice are those of the
+    whole map computed from the smallest radius."""
+    picked = list(scenes.values())[::5]  # 13 scenes, some needing a larger radius than the first
+    fast = {p: [build_samples(s, _cfg(p))[0] for s in picked] for p in ("wayformer", "mtr")}
+    whole = unitraj_map.unitraj_points
+    monkeypatch.setattr(unitraj_map, "unitraj_points", lambda scene, cfg, foci, reach, *a: whole(
+        scene, cfg, foci, np.inf, *a))
+    monkeypatch.setattr(unitraj_map, "_first_radius", lambda r, size, dist, rho, cfg: rho)
+    for preset, got in fast.items():
+        for samples, scene in zip(got, picked):
+            ref_samples = build_samples(scene, _cfg(preset))[0]
+            assert len(samples) == len(ref_samples) == 1
+            a, b = samples[0], ref_samples[0]
+            for name in ("points", "offsets", "types", "center"):
+                assert getattr(a.map_source, name).tobytes() == getattr(b.map_source, name).tobytes(), name
+            assert a.map_index.tolist() == b.map_index.tolist()
+            assert a.map_points.tobytes() == b.map_points.tobytes()
+
+
 # --------------------------------------------------------------------------------------------------
 # the rules on hand-made scenes
 
@@ -170,7 +193,7 @@ def test_box_rule_keeps_runs_inside_the_box_and_thins_them():
 
 def test_box_rule_interpolates_lanes_with_few_points_and_road_lines():
     scene = straight_scene()  # lane of 61 raw points 10 m apart
-    short = np.array([[-190.0, 2.0, 0.0], [-185.0, 2.0, 0.0]])  # a 2-point road line, 5 m
+    short = np.array([[-190.0, 2.0, 1.0], [-185.0, 2.0, 2.0]])  # a 2-point road line, 5 m, climbing 1 m
     pts, offs = polylines_to_arrays([scene.polyline(0), short])
     scene.map_points, scene.map_offsets = pts, offs
     scene.map_types = np.array([PolylineType.LANE_SURFACE_STREET, PolylineType.ROAD_LINE_SOLID_SINGLE_WHITE],
@@ -182,6 +205,15 @@ def test_box_rule_interpolates_lanes_with_few_points_and_road_lines():
     np.testing.assert_allclose(np.diff(s.map_points[:19, 0]), 10.0, atol=1e-4)
     # the road line: every 0.5 m from its start, its end point dropped (UniTraj's interpolate_polyline)
     np.testing.assert_allclose(s.map_points[19:, 0], -10.0 + 0.5 * np.arange(10), atol=1e-4)
+    # z: the lane's as it is, the road line's interpolated too (relative to the agent's z = 1.5)
+    np.testing.assert_allclose(s.map_points[:19, 2], -1.0, atol=1e-6)
+    np.testing.assert_allclose(s.map_points[19:, 2], -0.5 + 0.1 * np.arange(10), atol=1e-6)
+    split = build_samples(scene, SampleConfig(max_points=20, map_selection="split"))[0][0]
+    line = split.map_types == PolylineType.ROAD_LINE_SOLID_SINGLE_WHITE
+    assert line.sum() == 1
+    g = int(np.flatnonzero(line)[0])
+    np.testing.assert_allclose(split.map_points[split.map_offsets[g]:split.map_offsets[g + 1], 1:],
+                               np.stack([np.full(10, 2.0), -0.5 + 0.1 * np.arange(10)], -1), atol=1e-6)
     # with max_points > 61 the lane has "few" points and is interpolated too
     s = build_samples(scene, SampleConfig(max_points=80))[0][0]
     assert np.diff(s.map_offsets)[0] == 80  # 199.5 m of 0.5 m points inside the box, thinned to 80

@@ -155,13 +155,3 @@ def scene_center(xy: np.ndarray) -> np.ndarray:
         return np.zeros(2)
     sums = np.array([np.cumsum(xy[:, 0])[-1], np.cumsum(xy[:, 1])[-1]])
     return np.round(sums / xy.shape[0], 0)
-
-
-def segments_from_pieces(columns: tuple[np.ndarray, np.ndarray, np.ndarray], pieces: list[np.ndarray],
-                         types: np.ndarray, center: np.ndarray) -> MapSegments:
-    """MapSegments from world points (their columns x, y, z [Q] float64) and the point indices of each
-    piece."""
-    counts = np.array([p.shape[0] for p in pieces], np.int64)
-    offsets = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
-    idx = np.concatenate(pieces) if pieces else np.zeros(0, np.int64)
-    return MapSegments.from_world_columns(*(col[idx] for col in columns), offsets, types, center)

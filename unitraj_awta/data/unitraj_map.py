@@ -15,7 +15,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from unitraj_awta.data.map_segments import MapSegments, gather_segments, scene_center, segments_from_pieces
+from unitraj_awta.data.map_segments import MapSegments, gather_segments, scene_center
 from unitraj_awta.geometry import to_agent_frame
 from unitraj_awta.scene import PolylineType, Scene
 
@@ -74,18 +74,43 @@ class UnitrajPoints:
     """UniTraj's map points near some agents: for each kept point its polyline and its index `k` in
     that polyline as UniTraj's full preprocessing would number it, sorted by (polyline, k).
 
-    x, y, z: [Q] float64 world coordinates; poly: [Q] scene polyline index; k: [Q];
+    x, y: [Q] float64 world coordinates (z on demand: `z_at`, most points are not kept);
+    poly: [Q] scene polyline index; k: [Q];
     n_full: [L] points each scene polyline has in UniTraj's full map (0 for the types it drops);
     interpolated: [L] bool.
     """
 
     x: np.ndarray
     y: np.ndarray
-    z: np.ndarray
     poly: np.ndarray
     k: np.ndarray
     n_full: np.ndarray
     interpolated: np.ndarray
+    heights: _Heights
+
+    def z_at(self, idx: np.ndarray) -> np.ndarray:
+        """[len(idx)] float64 z of the points `idx`, as x and y are made."""
+        h = self.heights
+        part = h.order[idx]
+        out = np.empty(part.shape[0])
+        copied = part < h.copied.shape[0]
+        out[copied] = h.raw_z[h.copied[part[copied]]]
+        link = part[~copied] - h.copied.shape[0]
+        j, t = h.j[link], h.t[link]
+        out[~copied] = h.raw_z.take(j) * (1 - t) + h.raw_z.take(j + 1) * t
+        return out
+
+
+class _Heights(NamedTuple):
+    """How `UnitrajPoints` makes z: its points in making order (`order` [Q]: the making rank of each
+    point), the first ones copying the raw points `copied` [C], the others interpolating the raw link
+    j -> j + 1 at t ([Q - C] each); raw_z: [P] the raw points' z."""
+
+    raw_z: np.ndarray
+    order: np.ndarray
+    copied: np.ndarray
+    j: np.ndarray
+    t: np.ndarray
 
 
 def _segment_distance(a: np.ndarray, b: np.ndarray, foci: np.ndarray) -> np.ndarray:
@@ -242,15 +267,15 @@ def unitraj_points(scene: Scene, cfg, foci: np.ndarray, reach: float, raw: RawMa
         denom = r.gs[nxt] - r.gs[j]
         t = np.divide(q - r.gs[j], denom, out=np.zeros_like(q), where=denom > 0)
         u = 1 - t
-    columns = []
-    for col in (r.x, r.y, r.z):  # column by column: contiguous gathers
-        out = np.empty(poly.shape[0])
+    else:
+        t = np.zeros(0)
+    x, y = np.empty(poly.shape[0]), np.empty(poly.shape[0])
+    for col, out in ((r.x, x), (r.y, y)):  # column by column: contiguous gathers
         out[at[:n_copied]] = col[copied]
         if j.size:
             out[at[n_copied:]] = col.take(j) * u + col.take(nxt) * t
-        columns.append(out)
-    return UnitrajPoints(*columns, poly=poly[order], k=np.concatenate(ks).astype(np.int64)[order],
-                         n_full=r.n_full, interpolated=r.interpolated)
+    return UnitrajPoints(x=x, y=y, poly=poly[order], k=np.concatenate(ks).astype(np.int64)[order],
+                         n_full=r.n_full, interpolated=r.interpolated, heights=_Heights(r.z, order, copied, j, t))
 
 
 def points_ahead(origins: np.ndarray, center_offset) -> np.ndarray:
@@ -328,7 +353,11 @@ def select_box(scene: Scene, cfg, origins: np.ndarray) -> tuple[MapSegments, lis
                 piece_types.append(int(scene.map_types[key[0]]))
             ids[j] = g
         chosen_per_agent.append(ids)
-    segs = segments_from_pieces((up.x, up.y, up.z), piece_points, np.array(piece_types, np.int64), raw.center)
+    counts = np.array([p.shape[0] for p in piece_points], np.int64)
+    idx = np.concatenate(piece_points) if piece_points else np.zeros(0, np.int64)
+    offsets = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
+    segs = MapSegments.from_world_columns(up.x[idx], up.y[idx], up.z_at(idx), offsets,
+                                          np.array(piece_types, np.int64), raw.center)
     return segs, chosen_per_agent
 
 
@@ -417,11 +446,9 @@ def _pieces_of_points(up: UnitrajPoints, scene: Scene, raw_rank: np.ndarray, raw
     P = cfg.max_points
     Q = up.x.shape[0]
     lazy = up.interpolated[up.poly]
-    raw_point = scene.map_offsets[up.poly] + up.k  # meaningful where not lazy
-    raw_point[lazy] = 0
+    raw_point = scene.map_offsets[up.poly] + up.k  # meaningful where not lazy (clipped elsewhere)
     # interpolated polylines (consecutive points <= spacing <= break_distance apart): chunks of P by k
-    rank = np.where(lazy, up.k // P, raw_rank[raw_point])
-    size = np.where(lazy, np.minimum(P, up.n_full[up.poly] - rank * P), raw_size[raw_point])
+    rank = np.where(lazy, up.k // P, raw_rank.take(raw_point, mode="clip"))
     # points sorted by (polyline, k) and ranks growing with k: a piece's points are one run
     key = up.poly * (int(up.n_full.max(initial=0)) + 1) + rank
     if np.any(key[1:] < key[:-1]):
@@ -430,7 +457,9 @@ def _pieces_of_points(up: UnitrajPoints, scene: Scene, raw_rank: np.ndarray, raw
     new[1:] = key[1:] != key[:-1]
     start = np.flatnonzero(new)
     counts = np.diff(np.append(start, Q))
-    return _Pieces(start, counts, np.cumsum(new) - 1, counts == size[start])
+    size = np.where(lazy[start], np.minimum(P, up.n_full[up.poly[start]] - rank[start] * P),
+                    raw_size.take(raw_point[start], mode="clip"))
+    return _Pieces(start, counts, np.cumsum(new) - 1, counts == size)
 
 
 def select_split(scene: Scene, cfg, origins: np.ndarray) -> tuple[MapSegments, list[np.ndarray]]:
@@ -470,10 +499,11 @@ def select_split(scene: Scene, cfg, origins: np.ndarray) -> tuple[MapSegments, l
         if enough:
             break
         rho *= 2.0
-    used = np.unique(np.concatenate(chosen)) if chosen else np.zeros(0, np.int64)
+    # one agent's pieces are sorted and unique already
+    used = chosen[0] if len(chosen) == 1 else np.unique(np.concatenate(chosen)) if chosen else np.zeros(0, np.int64)
     bounds = np.concatenate([[0], np.cumsum(pieces.counts)])
     point_idx, offsets = gather_segments(bounds, used)
     types = scene.map_types[up.poly[pieces.start[used]]].astype(np.int64)
-    segs = MapSegments.from_world_columns(up.x[point_idx], up.y[point_idx], up.z[point_idx], offsets, types,
+    segs = MapSegments.from_world_columns(up.x[point_idx], up.y[point_idx], up.z_at(point_idx), offsets, types,
                                           raw.center)
     return segs, [np.searchsorted(used, c) for c in chosen]
