@@ -318,17 +318,16 @@ def select_box(scene: Scene, cfg, origins: np.ndarray) -> tuple[MapSegments, lis
     # only the map within reach of some agent's box is computed (the box fits in a circle of r√2)
     raw = raw_map(scene, cfg)
     up = unitraj_points(scene, cfg, focus, r * np.sqrt(2.0) + 1e-3, raw)
-    pieces: dict[tuple[int, int, int], int] = {}
-    piece_points: list[np.ndarray] = []
-    piece_types: list[int] = []
-    chosen_per_agent = []
+    keys, run_points, run_counts = [], [], []
     ax, ay = cfg.center_offset
     for origin in origins:
         local = to_agent_frame(np.stack([up.x, up.y], axis=1), origin)
         inside = (np.abs(local[:, 0] - ax) < r) & (np.abs(local[:, 1] - ay) < r)
         pos = np.flatnonzero(inside)
         if pos.size == 0:
-            chosen_per_agent.append(np.zeros(0, np.int64))
+            keys.append(np.zeros((0, 3), np.int64))
+            run_points.append(np.zeros(0, np.int64))
+            run_counts.append(np.zeros(0, np.int64))
             continue
         # a run starts at an inside point whose predecessor in its polyline is not inside
         new_run = np.ones(pos.shape[0], bool)
@@ -342,22 +341,25 @@ def select_box(scene: Scene, cfg, origins: np.ndarray) -> tuple[MapSegments, lis
         m = np.bincount(run, minlength=n.shape[0])
         mean_d = np.bincount(run, weights=d, minlength=n.shape[0]) / m
         chosen = _nearest(mean_d, cfg.max_polylines)
-        bounds = np.concatenate([[0], np.cumsum(m)])
-        ids = np.empty(chosen.shape[0], np.int64)
-        for j, c in enumerate(chosen):
-            key = (int(up.poly[starts[c]]), int(up.k[starts[c]]), int(n[c]))
-            g = pieces.get(key)
-            if g is None:
-                g = pieces[key] = len(piece_points)
-                piece_points.append(kept[bounds[c]:bounds[c + 1]])
-                piece_types.append(int(scene.map_types[key[0]]))
-            ids[j] = g
-        chosen_per_agent.append(ids)
-    counts = np.array([p.shape[0] for p in piece_points], np.int64)
-    idx = np.concatenate(piece_points) if piece_points else np.zeros(0, np.int64)
-    offsets = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
+        point_idx, _ = gather_segments(np.concatenate([[0], np.cumsum(m)]), chosen)
+        # a run is (polyline, its first k, its length): the same run of another agent, thinned alike
+        keys.append(np.stack([up.poly[starts[chosen]], up.k[starts[chosen]], n[chosen]], axis=1))
+        run_points.append(kept[point_idx])
+        run_counts.append(m[chosen])
+    # the scene's pieces: the distinct runs, in the order they first appear (agent by agent)
+    all_keys = np.concatenate(keys)
+    _, first, inverse = np.unique(all_keys, axis=0, return_index=True, return_inverse=True)
+    order = np.argsort(first)
+    piece_of_key = np.empty(order.shape[0], np.int64)
+    piece_of_key[order] = np.arange(order.shape[0])
+    ids = piece_of_key[inverse.reshape(-1)]
+    bounds = np.cumsum([k.shape[0] for k in keys])[:-1]
+    chosen_per_agent = np.split(ids, bounds)
+    counts = np.concatenate(run_counts)
+    idx, offsets = gather_segments(np.concatenate([[0], np.cumsum(counts)]), first[order])
+    idx = np.concatenate(run_points)[idx]
     segs = MapSegments.from_world_columns(up.x[idx], up.y[idx], up.z_at(idx), offsets,
-                                          np.array(piece_types, np.int64), raw.center)
+                                          scene.map_types[all_keys[first[order], 0]].astype(np.int64), raw.center)
     return segs, chosen_per_agent
 
 
