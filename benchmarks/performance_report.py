@@ -150,7 +150,8 @@ def _loader_vs_step(results: Path) -> list[str]:
     data, models = results / "data.json", results / "models.json"
     if not (data.is_file() and models.is_file()):
         return ["Loader against the step: needs `" + DATA + "` and `" + MODELS + "`."]
-    d = {r.get("preset"): r for r in json.loads(data.read_text()).get("rows", [])}
+    # the cache rows (the preprocessing rows, which name their "input", have no reads)
+    d = {r.get("preset"): r for r in json.loads(data.read_text()).get("rows", []) if "input" not in r}
     steps = [r for r in json.loads(models.read_text()).get("rows", []) if not r.get("bf16_autocast")]
     workers = sorted({int(k.split("_")[-1][:-1]) for r in d.values() for k in r if k.startswith("read_samples_per_s_")})
     lines = ["Loader against the step: DataLoader random reads (`" + DATA + "`, batch 32) per second against "

@@ -20,3 +20,12 @@ def test_report_judges_preprocessing_against_the_same_input(tmp_path):
     assert "6.2 x faster" in way and "**yes**" in way
     assert "4.7 x faster" in mtr and "**no**" in mtr
     assert "no row" in womd_mtr
+
+
+def test_loader_table_reads_the_cache_rows_not_the_preprocessing_rows(tmp_path):
+    rows = [{"preset": "mtr", "read_samples_per_s_0w": 400.0, "read_samples_per_s_2w": 500.0},
+            {"input": "nuscenes61", "preset": "mtr", "speedup_vs_unitraj": 9.0}]
+    (tmp_path / "data.json").write_text(json.dumps({"meta": {"machine": "cpu-x", "date": "d"}, "rows": rows}))
+    (tmp_path / "models.json").write_text(json.dumps({"rows": [{"config": "mtr", "batch": 32, "step_s": 8.0}]}))
+    text = performance_report.build(tmp_path)
+    assert "| mtr step, CPU (32 / 8.00 s) | 4.0 | 400 (100.0x) | 500 (125.0x) |" in text
