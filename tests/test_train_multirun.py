@@ -43,7 +43,7 @@ def test_sweep_makes_one_run_per_job(tmp_path):
         assert cfg["logger"]["_target_"].endswith("WandbLogger") and cfg["logger"]["save_dir"] == str(job)
         names.append(cfg["logger"]["name"])
         with (job / "history.csv").open() as f:
-            temps.append(float(next(csv.DictReader(f))["temperature"]))
+            temps.append(float(next(csv.DictReader(f))["T0"]))  # awta_auto (the default) cools every step: T0 is its start
     # one logger run per job, named from the job's own overrides
     assert names[0] != names[1] and "loss.T0=5" in names[0] and "loss.T0=10" in names[1]
     assert temps == [5.0, 10.0]  # each job trained with its own T0
