@@ -15,14 +15,8 @@ from collections.abc import Sequence
 
 import torch
 
+from unitraj_awta.losses import gaussian_kernels as kernels
 from unitraj_awta.losses import native
-from unitraj_awta.losses.gaussian_kernels import (
-    LOG_STD_MAX,
-    LOG_STD_MIN,
-    RHO_LIMIT,
-    FusedGaussianTerms,
-    NativeGaussianTerms,
-)
 
 Tensor = torch.Tensor
 
@@ -90,9 +84,9 @@ def gaussian_terms(pred: Tensor, target: Tensor, mask: Tensor, *, velocity: bool
     if _fusable(pred, target, mask):
         if _native_ok(pred):
             nll, vel, dist = (x if x.dim() == 0 else x[0]
-                              for x in NativeGaussianTerms.apply(target, mask, velocity, distance, pred))
+                              for x in kernels.NativeGaussianTerms.apply(target, mask, velocity, distance, pred))
         else:
-            nll, vel, dist = FusedGaussianTerms.apply(pred, target, mask, velocity, distance)
+            nll, vel, dist = kernels.FusedGaussianTerms.apply(pred, target, mask, velocity, distance)
         return nll, vel if velocity else None, dist if distance else None
     # fallback (a target that needs gradients, or a mask / target wider than pred): plain autograd
     nll = _gaussian_nll_autograd(pred, target, mask)
@@ -117,9 +111,9 @@ def _fusable(pred: Tensor, target: Tensor, mask: Tensor) -> bool:
 
 def _gaussian_nll_autograd(pred: Tensor, target: Tensor, mask: Tensor) -> Tensor:
     """`gaussian_nll` through plain autograd (the reference the fused kernel is tested against)."""
-    log_sx = pred[..., 2].clamp(LOG_STD_MIN, LOG_STD_MAX)
-    log_sy = pred[..., 3].clamp(LOG_STD_MIN, LOG_STD_MAX)
-    rho = pred[..., 4].clamp(-RHO_LIMIT, RHO_LIMIT)
+    log_sx = pred[..., 2].clamp(kernels.LOG_STD_MIN, kernels.LOG_STD_MAX)
+    log_sy = pred[..., 3].clamp(kernels.LOG_STD_MIN, kernels.LOG_STD_MAX)
+    rho = pred[..., 4].clamp(-kernels.RHO_LIMIT, kernels.RHO_LIMIT)
     zx = (target[..., 0] - pred[..., 0]) * torch.exp(-log_sx)  # dx / sigma_x
     zy = (target[..., 1] - pred[..., 1]) * torch.exp(-log_sy)
     one_m_r2 = 1.0 - rho * rho
@@ -149,7 +143,7 @@ def gaussian_terms_layers(preds: Sequence[Tensor], target: Tensor, mask: Tensor,
     same = all(p.shape == preds[0].shape and p.dtype == preds[0].dtype for p in preds)
     if (same and preds[0].shape[-1] >= (7 if velocity else 5) and target.shape[-1] >= (4 if velocity else 2)
             and _fusable(preds[0], target, mask) and _native_ok(preds[0])):
-        nll, vel, dist = NativeGaussianTerms.apply(target, mask, velocity, distance, *preds)
+        nll, vel, dist = kernels.NativeGaussianTerms.apply(target, mask, velocity, distance, *preds)
         return nll, vel if velocity else None, dist if distance else None
     terms = [gaussian_terms(p, target, mask, velocity=velocity, distance=distance) for p in preds]
     return tuple(None if t[0] is None else torch.stack(list(t)) for t in zip(*terms))  # type: ignore[return-value]

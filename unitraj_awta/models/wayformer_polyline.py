@@ -38,7 +38,17 @@ from unitraj_awta.models.selection import select_top
 Tensor = torch.Tensor
 
 
-class CrossBlock(nn.Module):
+class _PreNormBlock(nn.Module):
+    """What both blocks end with: LayerNorm -> feed-forward, and the dropout on each residual branch."""
+
+    def _add_feed_forward(self, dim: int, ff_dim: int, dropout: float, activation: str) -> None:
+        # created after the attention, as the blocks always did: same parameter order, same init under a seed
+        self.norm_ff = nn.LayerNorm(dim)
+        self.ff = FeedForward(dim, ff_dim, activation)
+        self.drop = nn.Dropout(dropout)
+
+
+class CrossBlock(_PreNormBlock):
     """Pre-norm cross-attention block: x attends to a memory, then a feed-forward."""
 
     def __init__(self, dim: int, num_heads: int, ff_dim: int, dropout: float, activation: str = "relu"):
@@ -46,9 +56,7 @@ class CrossBlock(nn.Module):
         self.norm_q = nn.LayerNorm(dim)
         self.norm_kv = nn.LayerNorm(dim)
         self.attn = MultiHeadAttention(dim, num_heads)
-        self.norm_ff = nn.LayerNorm(dim)
-        self.ff = FeedForward(dim, ff_dim, activation)
-        self.drop = nn.Dropout(dropout)
+        self._add_feed_forward(dim, ff_dim, dropout, activation)
 
     def forward(self, x: Tensor, memory: Tensor, mask: Tensor | None = None) -> Tensor:
         """x [B, Q, d], memory [B, S, d], mask [B, 1, S] -> [B, Q, d]."""
@@ -57,16 +65,14 @@ class CrossBlock(nn.Module):
         return x + self.drop(self.ff(self.norm_ff(x)))
 
 
-class SelfBlock(nn.Module):
+class SelfBlock(_PreNormBlock):
     """Pre-norm self-attention block."""
 
     def __init__(self, dim: int, num_heads: int, ff_dim: int, dropout: float, activation: str = "relu"):
         super().__init__()
         self.norm = nn.LayerNorm(dim)
         self.attn = MultiHeadAttention(dim, num_heads)
-        self.norm_ff = nn.LayerNorm(dim)
-        self.ff = FeedForward(dim, ff_dim, activation)
-        self.drop = nn.Dropout(dropout)
+        self._add_feed_forward(dim, ff_dim, dropout, activation)
 
     def forward(self, x: Tensor) -> Tensor:
         """x [B, L, d] -> [B, L, d]."""
