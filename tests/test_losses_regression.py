@@ -183,6 +183,7 @@ def test_loading_the_native_kernel_keeps_subnormal_floats():
     # a shared library linked with -ffast-math would switch the process to flush-to-zero when loaded
     from unitraj_awta.losses import native
 
+    torch.set_flush_denormal(False)  # the process's own mode (train.py's flush_denormal sets it on)
     native.library(torch.float32)
     native.library(torch.float64)
     tiny = torch.tensor([1e-40], dtype=torch.float32)  # subnormal in float32
