@@ -1,6 +1,10 @@
 """The cost of subnormal floats in a trained model's training step, with and without `flush_denormal`.
 
-    .venv/bin/python -m benchmarks.bench_subnormals CKPT [CKPT ...] [--steps 4] [--repeats 2]
+    .venv/bin/python -m benchmarks.bench_subnormals [CKPT ...] [--steps 4] [--repeats 2]
+
+Without a checkpoint (as `make bench` runs it) it first trains the default run, `python train.py` (10
+epochs of Wayformer-tiny + awta_auto on the synthetic split, ~7-15 CPU-minutes), in a temporary folder and
+measures its `last.ckpt`: the row BENCHMARKS.md reports.
 
 For each checkpoint of a `train.py` run (its model and AdamW state; the run's own resolved config beside
 it), forward + loss + backward of real batches of its training split, with torch's flush-to-zero off and
@@ -16,6 +20,9 @@ from __future__ import annotations
 import argparse
 import json
 import resource
+import subprocess
+import sys
+import tempfile
 from pathlib import Path
 
 import torch
@@ -79,9 +86,19 @@ def measure(ckpt_path: Path, steps: int, repeats: int) -> dict:
             "cpu_s_per_step_flush_off": off, "cpu_s_per_step_flush_on": on, "speedup": off / on}
 
 
+def train_default_run(folder: Path) -> Path:
+    """`python train.py` (the defaults) into `folder`; returns its last.ckpt."""
+    root = Path(__file__).resolve().parents[1]
+    run = folder / "run"
+    subprocess.run([sys.executable, "train.py", f"hydra.run.dir={run}", f"paths.output_dir={folder}",
+                    "logger=csv", "callbacks.plots=null", "trainer.enable_progress_bar=false"],
+                   cwd=root, check=True)
+    return run / "checkpoints" / "last.ckpt"
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("checkpoints", nargs="+", type=Path)
+    parser.add_argument("checkpoints", nargs="*", type=Path)
     parser.add_argument("--steps", type=int, default=4)
     parser.add_argument("--repeats", type=int, default=2)
     args = parser.parse_args()
@@ -89,7 +106,9 @@ def main() -> None:
     from unitraj_awta.config_resolvers import register_resolvers
 
     register_resolvers()
-    results = [measure(c, args.steps, args.repeats) for c in args.checkpoints]
+    with tempfile.TemporaryDirectory() as tmp:
+        checkpoints = args.checkpoints or [train_default_run(Path(tmp))]
+        results = [measure(c, args.steps, args.repeats) for c in checkpoints]
     for r in results:
         print(json.dumps(r))
     OUT.parent.mkdir(parents=True, exist_ok=True)
