@@ -110,16 +110,25 @@ def run(unitraj: Path, db: str, method: str, repeat: int) -> tuple[list[dict], l
     return out, times
 
 
-def _without_tracks_to_predict(db: str, tmp: Path) -> str:
-    dst = tmp / "no_ttp"
+def copy_without_tracks_to_predict(db: str | Path, dst: Path) -> tuple[int, int]:
+    """Copy a ScenarioNet database to `dst` with every scenario's ``tracks_to_predict`` list removed (so
+    that a reader falls back to its whole-scene agent filter); returns (scenario files, lists removed)."""
     shutil.copytree(db, dst)
+    files = removed = 0
     for path in dst.rglob("sd_*.pkl"):
         path.chmod(0o644)
         with open(path, "rb") as f:
             sd = pickle.load(f)
-        sd["metadata"].pop("tracks_to_predict", None)
+        files += 1
+        removed += sd["metadata"].pop("tracks_to_predict", None) is not None
         with open(path, "wb") as f:
             pickle.dump(sd, f)
+    return files, removed
+
+
+def _without_tracks_to_predict(db: str, tmp: Path) -> str:
+    dst = tmp / "no_ttp"
+    copy_without_tracks_to_predict(db, dst)
     return str(dst)
 
 

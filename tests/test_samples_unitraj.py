@@ -20,13 +20,12 @@ compared on the 51 full-length scenes, and only the agent ids on all 61.
 from __future__ import annotations
 
 import dataclasses
-import pickle
-import shutil
 from pathlib import Path
 
 import numpy as np
 import pytest
 
+from benchmarks.unitraj_anchor import copy_without_tracks_to_predict
 from data_prep.presets import sample_config
 from data_prep.scenarionet import ScenarioNetSource
 from tests.helpers.known_scenes import straight_scene
@@ -93,14 +92,8 @@ def test_same_agents_futures_and_map_counts_as_unitraj(ref, scenes):
 def test_whole_scene_filter_selects_unitraj_agents(ref, scenes, tmp_path):
     """Scenes without a list of tracks to predict: UniTraj's filter on whole-scene values."""
     db = tmp_path / "db"
-    shutil.copytree(DB, db)
-    for path in db.rglob("sd_*.pkl"):
-        path.chmod(0o644)
-        with open(path, "rb") as f:
-            sd = pickle.load(f)
-        del sd["metadata"]["tracks_to_predict"]
-        with open(path, "wb") as f:
-            pickle.dump(sd, f)
+    files, removed = copy_without_tracks_to_predict(DB, db)
+    assert removed == files > 0  # every scenario had its list
     expected: dict[str, list[str]] = {}
     for name, tid in zip(ref["filter_file"], ref["filter_track_id"]):
         expected.setdefault(str(name), []).append(str(tid))
