@@ -19,20 +19,15 @@ from __future__ import annotations
 
 import argparse
 import json
-import resource
 import subprocess
 import sys
 import tempfile
+import time
 from pathlib import Path
 
 import torch
 
 OUT = Path(__file__).parent / "results" / "bench_subnormals.json"
-
-
-def cpu_seconds() -> float:
-    r = resource.getrusage(resource.RUSAGE_SELF)
-    return r.ru_utime + r.ru_stime
 
 
 def subnormal_count(tensors) -> int:
@@ -44,13 +39,13 @@ def subnormal_count(tensors) -> int:
 
 
 def measure(ckpt_path: Path, steps: int, repeats: int) -> dict:
-    from hydra.utils import instantiate
     from omegaconf import OmegaConf
 
     from unitraj_awta.checkpoints import verify_checkpoint
     from unitraj_awta.data.dataset import SampleDataset, collate_samples
     from unitraj_awta.losses.schedules import Progress
     from unitraj_awta.module import ForecastModule
+    from unitraj_awta.optim import configure_optimization, split_model_config
 
     run_dir = ckpt_path.parent.parent
     cfg = OmegaConf.load(run_dir / "resolved_config.yaml")
@@ -58,9 +53,10 @@ def measure(ckpt_path: Path, steps: int, repeats: int) -> dict:
     module = ForecastModule.from_config(cfg)
     module.load_state_dict(ckpt["state_dict"])
     module.on_load_checkpoint(ckpt)  # the loss method's own state (e.g. the measured T0 of T0=auto)
-    optimizer = instantiate(cfg.model.optimizer)(module.parameters()) if cfg.model.get("optimizer") else None
-    if optimizer is None:
+    optim = split_model_config(cfg.model)[1]
+    if "optimizer" not in optim:
         raise ValueError(f"{run_dir}/resolved_config.yaml has no model.optimizer")
+    optimizer = configure_optimization(optim, module.parameters())["optimizer"]
     optimizer.load_state_dict(ckpt["optimizer_states"][0])
     state = [v for s in optimizer.state.values() for v in s.values()]
     data = SampleDataset(cfg.data.train_dir)
@@ -72,13 +68,13 @@ def measure(ckpt_path: Path, steps: int, repeats: int) -> dict:
     for _ in range(repeats):
         for mode in ("off", "on"):
             torch.set_flush_denormal(mode == "on")
-            start = cpu_seconds()
+            start = time.process_time()
             for batch in batches:
                 pred = module.model(batch)
                 loss, _ = module.objective(pred, batch, progress)
                 optimizer.zero_grad()
                 loss.backward()
-            rows[mode].append((cpu_seconds() - start) / len(batches))
+            rows[mode].append((time.process_time() - start) / len(batches))
     torch.set_flush_denormal(False)
     off, on = min(rows["off"]), min(rows["on"])
     return {"checkpoint": str(ckpt_path), "epoch": progress_epoch, "model": cfg.model._target_,
