@@ -3,6 +3,7 @@ and preprocessing time per sample against UniTraj on the same inputs.
 
     python -m benchmarks.bench_data [--scenes 64] [--repeat 5]
         [--unitraj-python PY --unitraj UNITRAJ_CHECKOUT]   # measure UniTraj's anchor in the same run
+        [--only-preprocessing | --only-cache]              # refresh one part, keep the other's rows
 
 Cache and loader rows: synthetic scenes of realistic size (`--dense`: ~80 tracks, ~300 polylines) at the
 Wayformer and MTR sample sizes. Preprocessing rows (read + sample building, CPU ms per sample, one
@@ -19,6 +20,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import statistics
 import subprocess
 import tempfile
@@ -141,26 +143,54 @@ def bench_preset(name: str, scenes: int, tmp: Path) -> dict:
     return res
 
 
+def merge_results(old: dict, meta: dict, rows: list[dict], pre: list[dict], keep: str | None) -> dict:
+    """The new data.json: this run's cache `rows` and preprocessing rows `pre`, except the part named by
+    `keep` ("cache" | "preprocessing" | None), which is taken from the `old` file. meta["part_dates"] says
+    when each part was measured; meta["date"] names the kept part's date when it differs."""
+    def is_pre(r: dict) -> bool:
+        return "input" in r
+
+    today = meta["date"]
+    dates = {"cache": today, "preprocessing": today}
+    if keep is not None:
+        kept = [r for r in old.get("rows", []) if is_pre(r) == (keep == "preprocessing")]
+        old_meta = old.get("meta", {})
+        if kept:
+            dates[keep] = old_meta.get("part_dates", {}).get(keep) or str(old_meta.get("date", "?")).split(" ")[0]
+        rows, pre = (kept, pre) if keep == "cache" else (rows, kept)
+    date = today if keep is None or dates[keep] == today else f"{today} ({keep} rows {dates[keep]})"
+    return {"meta": {**meta, "date": date, "part_dates": dates}, "rows": rows + pre}
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--scenes", type=int, default=64)
     ap.add_argument("--repeat", type=int, default=5, help="passes over each preprocessing input (median)")
     ap.add_argument("--unitraj-python", help="a python with UniTraj's needs (see benchmarks/unitraj_anchor.py)")
     ap.add_argument("--unitraj", help="a vita-epfl/UniTraj checkout (dea7c74)")
-    ap.add_argument("--only-preprocessing", action="store_true", help="skip the cache and loader rows")
+    only = ap.add_mutually_exclusive_group()
+    only.add_argument("--only-preprocessing", action="store_true",
+                      help="skip the cache and loader rows (kept from the last run's file)")
+    only.add_argument("--only-cache", action="store_true",
+                      help="skip the preprocessing rows (kept from the last run's file): the loader rows are "
+                           "wall-clock throughput, to be measured on a quiet machine")
     args = ap.parse_args()
     torch.set_num_threads(1)
     with tempfile.TemporaryDirectory() as tmp:
         rows = [] if args.only_preprocessing else [bench_preset(p, args.scenes, Path(tmp)) for p in ("wayformer", "mtr")]
-        pre = bench_preprocessing(Path(tmp), args.repeat, args.unitraj_python, args.unitraj)
-    meta = {"machine": cpu_name(), "date": time.strftime("%Y-%m-%d"), "torch": torch.__version__}
-    Path("benchmarks/results").mkdir(parents=True, exist_ok=True)
-    if args.only_preprocessing and Path("benchmarks/results/data.json").is_file():
-        old = json.loads(Path("benchmarks/results/data.json").read_text())
-        rows = [r for r in old.get("rows", []) if "input" not in r]
-        if rows:  # the cache rows keep their date
-            meta["date"] = f"{meta['date']} (cache rows {old.get('meta', {}).get('date', '?')})"
-    Path("benchmarks/results/data.json").write_text(json.dumps({"meta": meta, "rows": rows + pre}, indent=2))
+        pre = [] if args.only_cache else bench_preprocessing(Path(tmp), args.repeat, args.unitraj_python, args.unitraj)
+    meta = {"machine": cpu_name(), "date": time.strftime("%Y-%m-%d"), "torch": torch.__version__,
+            "load_avg_1min": os.getloadavg()[0]}
+    path = Path("benchmarks/results/data.json")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    old = json.loads(path.read_text()) if path.is_file() else {}
+    keep = "cache" if args.only_preprocessing else "preprocessing" if args.only_cache else None
+    doc = merge_results(old, meta, rows, pre, keep)
+    tmp_path = path.with_suffix(".json.tmp")
+    tmp_path.write_text(json.dumps(doc, indent=2))
+    tmp_path.replace(path)
+    pre = [r for r in doc["rows"] if "input" in r]  # what the file now holds, kept rows included
+    rows = [r for r in doc["rows"] if "input" not in r]
     print(f"machine: {meta['machine']}, {meta['date']}")
     print("| input | preset | samples (ours / UniTraj) | ours ms/sample | UniTraj ms/sample | speed-up | anchor |")
     print("|---|---|---|---|---|---|---|")
@@ -172,7 +202,7 @@ def main() -> None:
     print("| preset | samples/s/core (build) | ms/sample | pipeline scenes/s | KB/sample | vs UniTraj | "
           "read samples/s (0 workers) | (2 workers) |")
     print("|---|---|---|---|---|---|---|---|")
-    for r in (r for r in rows if "input" not in r):
+    for r in rows:
         print(f"| {r['preset']} | {r['samples_per_s_per_core']:.0f} | {r['ms_per_sample']:.2f} | "
               f"{r['pipeline_scenes_per_s']:.1f} | {r['bytes_per_sample'] / 1e3:.1f} | {r['vs_unitraj']:.3f}x | "
               f"{r['read_samples_per_s_0w']:.0f} | {r['read_samples_per_s_2w']:.0f} |")

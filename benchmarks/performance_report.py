@@ -50,7 +50,8 @@ def _scaled(f: Callable[[list[dict]], float | None], scale: float) -> Callable[[
     return lambda rows: None if f(rows) is None else f(rows) * scale
 
 
-DATA = "python -m benchmarks.bench_data --scenes 48"
+DATA = "python -m benchmarks.bench_data --scenes 48 --only-cache"  # wall-clock rows: on a quiet machine
+DATA_PRE = "python -m benchmarks.bench_data --only-preprocessing --unitraj-python PY --unitraj UNITRAJ"
 READERS = "python -m benchmarks.bench_readers --scenes 30"
 LOSSES = "python -m benchmarks.bench_losses"
 MODELS = "python -m benchmarks.bench_models --bf16"
@@ -65,7 +66,7 @@ GOALS = [
          _get("samples_per_s_per_core", preset="wayformer"), "samples/s", "-", "-", None),
     Goal("loader", "random reads / s, 0 workers", "data", DATA, _get("read_samples_per_s_0w", preset="wayformer"),
          "samples/s", "-", "-", None),
-    *[Goal("preprocessing", f"{label}, {preset} sizes (CPU ms / sample, 1 thread)", "data", DATA,
+    *[Goal("preprocessing", f"{label}, {preset} sizes (CPU ms / sample, 1 thread)", "data", DATA_PRE,
            _get("speedup_vs_unitraj", input=name, preset=preset), "x faster",
            "UniTraj on the same input (source in BENCHMARKS.md)", ">= 5x", lambda v: v >= 5.0)
       for name, label in [("nuscenes61", "UniTraj's 61 nuScenes samples"),

@@ -29,3 +29,23 @@ def test_loader_table_reads_the_cache_rows_not_the_preprocessing_rows(tmp_path):
     (tmp_path / "models.json").write_text(json.dumps({"rows": [{"config": "mtr", "batch": 32, "step_s": 8.0}]}))
     text = performance_report.build(tmp_path)
     assert "| mtr step, CPU (32 / 8.00 s) | 4.0 | 400 (100.0x) | 500 (125.0x) |" in text
+
+
+def test_refreshing_one_part_of_data_json_keeps_the_other_with_its_date():
+    from benchmarks.bench_data import merge_results
+
+    old = {"meta": {"machine": "cpu-old", "date": "2026-01-01"},
+           "rows": [{"preset": "wayformer", "read_samples_per_s_0w": 1.0},
+                    {"input": "nuscenes61", "preset": "wayformer", "speedup_vs_unitraj": 7.0}]}
+    meta = {"machine": "cpu-new", "date": "2026-02-02"}
+    cache = [{"preset": "wayformer", "read_samples_per_s_0w": 2.0}]
+    pre = [{"input": "nuscenes61", "preset": "wayformer", "speedup_vs_unitraj": 8.0}]
+    fresh = merge_results(old, meta, cache, [], "preprocessing")  # --only-cache
+    assert fresh["rows"] == cache + old["rows"][1:]
+    assert fresh["meta"]["date"] == "2026-02-02 (preprocessing rows 2026-01-01)"
+    assert fresh["meta"]["part_dates"] == {"cache": "2026-02-02", "preprocessing": "2026-01-01"}
+    again = merge_results(fresh, {"machine": "m", "date": "2026-03-03"}, [], pre, "cache")  # --only-preprocessing
+    assert again["rows"] == cache + pre
+    assert again["meta"]["date"] == "2026-03-03 (cache rows 2026-02-02)"
+    full = merge_results(old, meta, cache, pre, None)
+    assert full["rows"] == cache + pre and full["meta"]["date"] == "2026-02-02"

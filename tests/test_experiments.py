@@ -119,5 +119,22 @@ def test_tiny_vanilla_mtr_is_mtr_tiny_with_64_queries_and_nms():
     same = {k for k in tiny.model if k not in ("num_queries", "nms", "intention_points")}
     assert all(nms.model[k] == tiny.model[k] for k in same)
     assert all(nms.model[k] == tiny.model[k] for k in OPTIM_KEYS) and tiny.model.optimizer.lr == 5e-3
-    # the CPU budget's lr halvings fall inside a 10-epoch run
-    assert max(tiny.model.scheduler.milestones) < 10
+    # the CPU budget's lr halvings follow the run's length: 40/60/80/90 % of it
+    assert list(tiny.model.scheduler.milestones) == [4, 6, 8, 9]
+    assert list(compose_train(["model=mtr_tiny", "trainer.max_epochs=30"]).model.scheduler.milestones) == [12, 18, 24, 27]
+
+
+def test_epochs_at_rounds_fractions_of_the_run_and_refuses_bad_ones():
+    from omegaconf import OmegaConf
+
+    from unitraj_awta.config_resolvers import epochs_at
+
+    assert list(epochs_at(10, [0.4, 0.6, 0.8, 0.9])) == [4, 6, 8, 9]
+    assert list(epochs_at(7, [0.5, 1.0])) == [4, 7]
+    resolved = OmegaConf.create({"e": 3, "m": "${epochs_at:${e},[0.5]}"})
+    OmegaConf.resolve(resolved)  # `--cfg job --resolve` stores the value in place
+    assert list(resolved.m) == [2]
+    with pytest.raises(ValueError, match="fractions must lie in"):
+        epochs_at(10, [1.5])
+    with pytest.raises(ValueError, match="max_epochs must be >= 1"):
+        epochs_at(0, [0.5])

@@ -1,12 +1,13 @@
 # @package model
 # MTR's schedule shape for the CPU-sized model, with a 50x higher lr: the paper's 1e-4 is for the paper's
 # model over 150 epochs; at this size a CPU run of ~10 epochs needs a faster one to learn. The halvings
-# come at 40-90 % of a 10-epoch run (MTR's 44/48/56/58 would never be reached).
+# come at 40, 60, 80 and 90 % of the run, whatever its length ([4, 6, 8, 9] for 10 epochs; MTR's 44/48/56/58
+# would never be reached).
 defaults:
   - mtr
   - _self_
 optimizer:
   lr: 5.0e-3
 scheduler:
-  milestones: [4, 6, 8, 9]
+  milestones: ${epochs_at:${trainer.max_epochs},[0.4,0.6,0.8,0.9]}
   min_lr: 5.0e-5
