@@ -128,3 +128,17 @@ def test_report_from_committed_files_only_names_what_is_missing(monkeypatch, tmp
     monkeypatch.setattr(study_wta, "RESULTS", tmp_path)
     assert study_wta.main(["report", "--out", str(tmp_path / "out"), "--benchmarks", ""]) == 1
     assert "none with a local checkpoint" in capsys.readouterr().out
+
+
+def test_study_trains_wayformer_tiny_at_its_budgets_peak_lr_and_the_override_composes():
+    """The study's Wayformer-tiny runs carry max_lr=1e-3 (the 10-epoch default's 5e-3 stalls at 30 x 426
+    steps, docs/method.md §7.10), and that override reaches the composed OneCycle."""
+    args = _args()
+    way = study_wta.model_overrides("wayformer_tiny", args)
+    assert "model.scheduler.max_lr=1e-3" in way
+    assert not any("max_lr" in o for o in study_wta.model_overrides("mlp_reference", args))
+    from hydra import compose, initialize_config_dir
+
+    with initialize_config_dir(str(study_wta.ROOT / "conf"), version_base="1.3"):
+        cfg = compose("train", ["model=wayformer_tiny", *way])
+    assert cfg.model.scheduler.max_lr == 1e-3 and cfg.model.scheduler._target_.endswith("OneCycleLR")
