@@ -142,3 +142,7 @@ def test_study_trains_wayformer_tiny_at_its_budgets_peak_lr_and_the_override_com
     with initialize_config_dir(str(study_wta.ROOT / "conf"), version_base="1.3"):
         cfg = compose("train", ["model=wayformer_tiny", *way])
     assert cfg.model.scheduler.max_lr == 1e-3 and cfg.model.scheduler._target_.endswith("OneCycleLR")
+    for mtr in ("mtr_tiny", "mtr_tiny_nms"):
+        over = list(study_wta.MODEL_SETTINGS[mtr])  # model_overrides would also make the intention points
+        with initialize_config_dir(str(study_wta.ROOT / "conf"), version_base="1.3"):
+            assert compose("train", [f"model={mtr}", *over]).model.optimizer.lr == 1e-3
