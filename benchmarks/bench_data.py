@@ -38,7 +38,7 @@ from data_prep.scenarionet import ScenarioNetSource
 from data_prep.scenarionet_writer import write_scenarionet_database
 from data_prep.synthetic import SyntheticSource, generate_scene
 from data_prep.womd import WomdSource
-from unitraj_awta.data.cache import CacheReader
+from unitraj_awta.data.cache import CacheReader, write_json_atomic
 from unitraj_awta.data.dataset import SampleDataset, collate_samples
 from unitraj_awta.data.samples import build_samples
 
@@ -143,17 +143,19 @@ def bench_preset(name: str, scenes: int, tmp: Path) -> dict:
     return res
 
 
+def is_preprocessing_row(row: dict) -> bool:
+    """Preprocessing rows name their `input`; cache / loader rows do not."""
+    return "input" in row
+
+
 def merge_results(old: dict, meta: dict, rows: list[dict], pre: list[dict], keep: str | None) -> dict:
     """The new data.json: this run's cache `rows` and preprocessing rows `pre`, except the part named by
     `keep` ("cache" | "preprocessing" | None), which is taken from the `old` file. meta["part_dates"] says
     when each part was measured; meta["date"] names the kept part's date when it differs."""
-    def is_pre(r: dict) -> bool:
-        return "input" in r
-
     today = meta["date"]
     dates = {"cache": today, "preprocessing": today}
     if keep is not None:
-        kept = [r for r in old.get("rows", []) if is_pre(r) == (keep == "preprocessing")]
+        kept = [r for r in old.get("rows", []) if is_preprocessing_row(r) == (keep == "preprocessing")]
         old_meta = old.get("meta", {})
         if kept:
             dates[keep] = old_meta.get("part_dates", {}).get(keep) or str(old_meta.get("date", "?")).split(" ")[0]
@@ -186,11 +188,9 @@ def main() -> None:
     old = json.loads(path.read_text()) if path.is_file() else {}
     keep = "cache" if args.only_preprocessing else "preprocessing" if args.only_cache else None
     doc = merge_results(old, meta, rows, pre, keep)
-    tmp_path = path.with_suffix(".json.tmp")
-    tmp_path.write_text(json.dumps(doc, indent=2))
-    tmp_path.replace(path)
-    pre = [r for r in doc["rows"] if "input" in r]  # what the file now holds, kept rows included
-    rows = [r for r in doc["rows"] if "input" not in r]
+    write_json_atomic(path, doc)
+    pre = [r for r in doc["rows"] if is_preprocessing_row(r)]  # what the file now holds, kept rows included
+    rows = [r for r in doc["rows"] if not is_preprocessing_row(r)]
     print(f"machine: {meta['machine']}, {meta['date']}")
     print("| input | preset | samples (ours / UniTraj) | ours ms/sample | UniTraj ms/sample | speed-up | anchor |")
     print("|---|---|---|---|---|---|---|")

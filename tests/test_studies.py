@@ -130,9 +130,10 @@ def test_report_from_committed_files_only_names_what_is_missing(monkeypatch, tmp
     assert "none with a local checkpoint" in capsys.readouterr().out
 
 
-def test_study_trains_wayformer_tiny_at_its_budgets_peak_lr_and_the_override_composes():
-    """The study's Wayformer-tiny runs carry max_lr=1e-3 (the 10-epoch default's 5e-3 stalls at 30 x 426
-    steps, docs/method.md §7.10), and that override reaches the composed OneCycle."""
+def test_study_trains_the_tiny_models_at_their_budgets_lr_and_the_overrides_compose():
+    """The study's Wayformer-tiny runs carry max_lr=1e-3 and its MTR-tiny runs lr=1e-3 (the 10-epoch
+    defaults' 5e-3 stalls / diverges at 30 x 426 steps, docs/method.md §7.10); the overrides reach the
+    composed optimiser and schedule."""
     args = _args()
     way = study_wta.model_overrides("wayformer_tiny", args)
     assert "model.scheduler.max_lr=1e-3" in way
