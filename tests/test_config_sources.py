@@ -33,7 +33,7 @@ WAYFORMER_SAMPLE = {"past_len": 21, "future_len": 60, "current_frame": None, "ma
                     "min_vehicle_motion": 2.0, "map_selection": "box", "break_distance": 1.0}
 PRESET_CHANGES = {"wayformer": {},
                   "mtr": {"max_agents": 64, "max_polylines": 768, "max_points": 20, "map_selection": "split"},
-                  "synthetic": {"max_polylines": 64, "map_selection": "resample"}}
+                  "synthetic": {"max_polylines": 64, "max_points": 6, "point_spacing": 2.5, "map_selection": "resample"}}
 #: each dataset's preset and window
 DATASET_SAMPLE = {"av2": ("wayformer", 20), "womd": ("wayformer", 20), "scenarionet": ("wayformer", 20),
                   "synthetic": ("synthetic", None)}
@@ -50,7 +50,7 @@ MTR_OPTIM = {"optimizer": {"_target_": ADAMW, "lr": 1e-4, "weight_decay": 0.01},
                            "min_lr": 1e-6},
              "scheduler_interval": "epoch", "gradient_clip_val": 1000.0}
 MTR_TINY_OPTIM = {**MTR_OPTIM, "optimizer": {**MTR_OPTIM["optimizer"], "lr": 5e-3},
-                  "scheduler": {**MTR_OPTIM["scheduler"], "milestones": [4, 6, 8, 9], "min_lr": 5e-5}}
+                  "scheduler": {**MTR_OPTIM["scheduler"], "milestones": [6, 9, 12, 14], "min_lr": 5e-5}}  # 15 epochs
 #: per model: optimizer, scheduler ("max_epochs": the trainer's), interval and clip, `_partial_` left out
 OPTIM = {"mlp_reference": {"optimizer": {"_target_": ADAMW, "lr": 1e-3, "weight_decay": 0.0},
                            "scheduler": {"_target_": "torch.optim.lr_scheduler.CosineAnnealingLR",
@@ -103,7 +103,7 @@ def test_model_x_data_resolves_the_values_of_before(model, data):
     assert cfg["model"]["agent_feat_dim"] == 39 and cfg["model"].get("map_feat_dim", 29) == 29
     assert optim_of(cfg["model"]) == expected_optim(model, cfg["trainer"]["max_epochs"])
     assert cfg["trainer"]["gradient_clip_val"] == OPTIM[model]["gradient_clip_val"]
-    assert cfg["trainer"]["max_epochs"] == 10  # trainer=cpu
+    assert cfg["trainer"]["max_epochs"] == 15  # trainer=cpu
     assert not set(network_config(cfg["model"])) & set(OPTIM_KEYS)
     if data != "synthetic":
         assert cfg["data"]["train_dir"] == f"data/{data}/train" and cfg["data"]["val_dir"] == f"data/{data}/val"

@@ -120,7 +120,7 @@ def test_tiny_vanilla_mtr_is_mtr_tiny_with_64_queries_and_nms():
     assert all(nms.model[k] == tiny.model[k] for k in same)
     assert all(nms.model[k] == tiny.model[k] for k in OPTIM_KEYS) and tiny.model.optimizer.lr == 5e-3
     # the CPU budget's lr halvings follow the run's length: 40/60/80/90 % of it
-    assert list(tiny.model.scheduler.milestones) == [4, 6, 8, 9]
+    assert list(tiny.model.scheduler.milestones) == [6, 9, 12, 14]  # trainer=cpu: 15 epochs
     assert list(compose_train(["model=mtr_tiny", "trainer.max_epochs=30"]).model.scheduler.milestones) == [12, 18, 24, 27]
 
 

@@ -5,7 +5,7 @@ Sizes that follow from other settings are derived here rather than written by ha
     agent_feat_dim: ${agent_feat_dim:${data.sample.past_len}}   # 18 + past_len (features.agent_feat_dim)
     map_feat_dim: ${map_feat_dim:}                                # features.MAP_FEAT_DIM (29)
     run_name: ${run_name_of:${hydra:job.override_dirname},${hydra:job.name}}
-    milestones: ${epochs_at:${trainer.max_epochs},[0.4,0.6,0.8,0.9]}  # [4, 6, 8, 9] for 10 epochs
+    milestones: ${epochs_at:${trainer.max_epochs},[0.4,0.6,0.8,0.9]}  # [6, 9, 12, 14] for 15 epochs
 
 train.py, evaluate.py, `python -m data_prep`, the studies and tests/conftest.py call `register_resolvers()`;
 code that composes conf/ itself must call it too (a config that uses a resolver nobody registered fails to

@@ -5,7 +5,7 @@ defaults:
   - _self_
 name: synthetic
 # the folder names the split and the sample sizes, so different settings never share a cache
-split_name: synthetic_s${data.synthetic.seed}_n${data.synthetic.train_scenes}_${data.synthetic.val_scenes}_a${data.sample.max_agents}_m${data.sample.max_polylines}_p${data.sample.max_points}_${data.sample.map_selection}
+split_name: synthetic_s${data.synthetic.seed}_n${data.synthetic.train_scenes}_${data.synthetic.val_scenes}_a${data.sample.max_agents}_m${data.sample.max_polylines}_p${data.sample.max_points}x${data.sample.point_spacing}_${data.sample.map_selection}
 train_dir: ${paths.data_dir}/${data.split_name}/train
 val_dir: ${paths.data_dir}/${data.split_name}/val
 synthetic:
