@@ -11,13 +11,13 @@ import pytest
 import torch
 
 from data_prep.pipeline import run_pipeline
+from data_prep.presets import sample_config
 from data_prep.source import Failure, SceneSource
 from data_prep.synthetic import SyntheticSource
 from tests.helpers.train_runs import compose_train, train_tiny
 from unitraj_awta.config_checks import ConfigError
 from unitraj_awta.data.cache import CacheError, CacheReader
 from unitraj_awta.data.cache_columns import read_column, rewrite_column
-from unitraj_awta.data.samples import SampleConfig
 from unitraj_awta.guards import NonFiniteError, NonFiniteGuard
 
 
@@ -35,9 +35,8 @@ def caches(tmp_path_factory):
         def read(self, item):
             yield Failure("nothing", item, "no scene here")
 
-    # synthetic splits keep our map rule and their 64 polylines (conf/data/synthetic.yaml); SampleConfig()
-    # defaults to UniTraj's
-    sample = SampleConfig(map_selection="resample", max_polylines=64)
+    # the sample train.py asks of data=synthetic (conf/data/sample/synthetic.yaml); SampleConfig() is UniTraj's
+    sample = sample_config("synthetic", source="synthetic")
     run_pipeline(SyntheticSource(16, seed=0), tmp / "train", sample, progress=False)
     run_pipeline(SyntheticSource(8, seed=1), tmp / "val", sample, progress=False)
     run_pipeline(Nothing(), tmp / "empty", sample, progress=False)
