@@ -5,7 +5,7 @@ devices: 1
 num_nodes: 1
 strategy: auto
 precision: 32-true
-max_epochs: 15             # the default run: 2,400 steps of 32, ~3.5 min on 2 cores (README)
+max_epochs: 15             # the default run: 2,400 steps of 32, ~4.5 min on 2 cores (README)
 max_steps: -1
 deterministic: true
 benchmark: false
