@@ -4,6 +4,7 @@
 - `studies.references`: oracle / best-single / constant-velocity rows for a synthetic validation split.
 - `studies.free_hypotheses`: annealing of free hypotheses against each agent's possible futures.
 
-Each run commits only ``metrics.json``, ``history.csv`` and ``resolved_config.yaml`` under
+Each run commits ``metrics.json``, ``history.csv``, ``resolved_config.yaml`` and ``eval.npz`` (its
+per-sample validation results, written when the run ends: what the report reads) under
 ``studies/results/wta/<run>/`` (see .gitignore); checkpoints and Hydra's files stay local.
 """

@@ -131,6 +131,8 @@ def launch(model: str, loss: str, seed: int, args: argparse.Namespace, extra: tu
     tag = args.tag if tag is None else tag
     out = run_dir(model, loss, seed, tag)
     if finished(out, args.epochs):
+        if read_eval(out) is None and (out / "checkpoints" / "last.ckpt").is_file():
+            return _evaluate_in_subprocess(out, "done")  # trained before runs wrote their evaluation
         return f"{out.name}: done", 0
     last = out / "checkpoints" / "last.ckpt"
     resume = [f"ckpt_path={last}"] if last.is_file() else []
@@ -144,7 +146,19 @@ def launch(model: str, loss: str, seed: int, args: argparse.Namespace, extra: tu
     out.mkdir(parents=True, exist_ok=True)
     with open(out / "train.log", "a") as log:
         rc = subprocess.call(cmd, cwd=ROOT, env=env, stdout=log, stderr=subprocess.STDOUT)
-    return f"{out.name}: {'ok' if rc == 0 else f'failed (rc {rc}, see train.log)'}", rc
+    if rc != 0:
+        return f"{out.name}: failed (rc {rc}, see train.log)", rc
+    return _evaluate_in_subprocess(out, "ok")
+
+
+def _evaluate_in_subprocess(out: Path, status: str) -> tuple[str, int]:
+    """`EVAL_FILE` of a finished run, in its own process (one thread, as the training), logged to train.log."""
+    env = dict(os.environ, OMP_NUM_THREADS="1", MKL_NUM_THREADS="1")
+    with open(out / "train.log", "a") as log:
+        rc = subprocess.call([sys.executable, "-m", "studies.wta", "evaluate", str(out)], cwd=ROOT, env=env,
+                             stdout=log, stderr=subprocess.STDOUT)
+    return (f"{out.name}: {status}, " + (EVAL_FILE if rc == 0 else f"evaluation failed (rc {rc}, see train.log)"),
+            rc)
 
 
 def _pool(jobs: list, args: argparse.Namespace) -> int:
@@ -185,25 +199,86 @@ def cmd_grid(args: argparse.Namespace) -> int:
 # ------------------------------------------------------------------------------------------- report
 
 
+#: per-run evaluation, committed beside metrics.json: the report's per-sample inputs, so that it can be
+#: rebuilt on any machine (checkpoints stay where they were trained)
+EVAL_FILE = "eval.npz"
+#: branch labels of the samples whose hypotheses the report draws, rarest first (U-turn, left, right, straight)
+SHOWN_BRANCHES = (3, 2, 1, 0)
+#: (name, dtype) of the per-sample arrays of `EVAL_FILE`, one entry per validation sample
+PER_SAMPLE = (("minFDE", np.float32), ("minADE", np.float32), ("miss", np.float32), ("brier", np.float32),
+              ("winner", np.int8), ("cover", np.float32), ("label", np.int8), ("index", np.int32),
+              ("cv_fde", np.float32))
+
+
+def local_data_config(path: Path):
+    """The data config of a run (its resolved_config.yaml), with split folders that are not on this
+    machine moved under `DATA` (a run trained in another checkout names that checkout's folders); the
+    synthetic block stays, so `data_prep.splits.ensure_synthetic_splits` can remake a missing split."""
+    from omegaconf import OmegaConf
+
+    cfg = OmegaConf.load(path / "resolved_config.yaml").data
+    for key in ("train_dir", "val_dir"):
+        split = Path(str(cfg[key]))
+        if not split.is_dir():
+            cfg[key] = str(DATA / split.parent.name / split.name)
+    return cfg
+
+
+def _ensure_split(path: Path) -> None:
+    """The synthetic splits a run trained on, made here if this machine lacks them (same seed, same scenes)."""
+    from omegaconf import OmegaConf
+
+    from data_prep.splits import ensure_synthetic_splits
+
+    cfg = local_data_config(path)
+    if not (Path(str(cfg.val_dir)) / "manifest.json").is_file():
+        ensure_synthetic_splits(OmegaConf.to_container(cfg, resolve=True))
+
+
+def _atomic_savez(path: Path, **arrays) -> None:
+    tmp = path.with_name(path.name + ".tmp.npz")  # np.savez appends .npz to names without it
+    np.savez_compressed(tmp, **arrays)
+    tmp.replace(path)
+
+
+def read_eval(path: Path) -> dict | None:
+    """A run's `EVAL_FILE` (no pickle), or None when it is missing, from an older layout, or older than
+    the run's local checkpoint (the run was resumed and trained further)."""
+    cache, ckpt = path / EVAL_FILE, path / "checkpoints" / "last.ckpt"
+    if not cache.is_file() or (ckpt.is_file() and cache.stat().st_mtime < ckpt.stat().st_mtime):
+        return None
+    with np.load(cache, allow_pickle=False) as f:
+        ev = {k: f[k] for k in f.files}
+    return ev if all(k in ev for k, _ in PER_SAMPLE) and "shown_trajs" in ev else None
+
+
 def evaluate_run(path: Path) -> dict:
-    """Per-sample validation results of a run's last checkpoint (cached in eval.npz)."""
-    cache = path / "eval.npz"
+    """Per-sample validation results of a run's last checkpoint, written to `EVAL_FILE`.
+
+    Holds the `PER_SAMPLE` arrays (N validation samples) and, for the first sample of each of
+    `SHOWN_BRANCHES`: ``shown`` [S] positions in the arrays, ``shown_trajs`` [S, 6, T, 2] and
+    ``shown_probs`` [S, 6] (the report's scene plots). Returns the cached file when it is current."""
+    ev = read_eval(path)
+    if ev is not None:
+        return ev
     ckpt = path / "checkpoints" / "last.ckpt"
-    if cache.is_file() and (not ckpt.is_file() or cache.stat().st_mtime >= ckpt.stat().st_mtime):
-        ev = dict(np.load(cache))
-        if "cv_fde" in ev:
-            return ev
+    if not ckpt.is_file():
+        raise FileNotFoundError(f"{path}: neither a current {EVAL_FILE} nor checkpoints/last.ckpt to evaluate")
     import torch
+    from hydra.utils import instantiate
 
     from unitraj_awta.metrics import forecasting_metrics
-    from unitraj_awta.module import datamodule_for, load_module
+    from unitraj_awta.module import load_module
 
     torch.set_num_threads(1)
     module = load_module(ckpt).eval()
-    dm = datamodule_for(module, {"synthetic": None, "val_batch_size": 64})
+    data_cfg = local_data_config(path)
+    data_cfg.synthetic = None  # evaluate the split as it is: never generate one here
+    data_cfg.val_batch_size = 64
+    dm = instantiate(data_cfg)
     dm.setup("validate")
-    parts: dict[str, list] = {k: [] for k in ("minFDE", "minADE", "miss", "brier", "winner", "cover", "label",
-                                              "trajs", "probs", "index", "cv_fde")}
+    parts: dict[str, list] = {k: [] for k, _ in PER_SAMPLE}
+    trajs_all, probs_all = [], []
     with torch.no_grad():
         for batch in dm.val_dataloader():
             sel = module.model.select_modes(module.model(batch), k=6)
@@ -219,13 +294,36 @@ def evaluate_run(path: Path) -> dict:
             parts["winner"].append(fde.argmin(-1))
             parts["cover"].append((fde.min(-1).values < COVER_RADIUS).float())
             parts["label"].append(batch.mode_label)
-            parts["trajs"].append(trajs)
-            parts["probs"].append(probs)
             parts["index"].append(batch.sample_index)
             parts["cv_fde"].append(batch.kalman_difficulty)  # a constant-velocity forecast's FDE
-    out = {k: torch.cat(v).numpy() for k, v in parts.items()}
-    np.savez(cache, **out)
+            trajs_all.append(trajs)
+            probs_all.append(probs)
+    out = {k: torch.cat(parts[k]).numpy().astype(dtype) for k, dtype in PER_SAMPLE}
+    shown = np.array([int(np.flatnonzero(out["label"] == b)[0]) for b in SHOWN_BRANCHES
+                      if (out["label"] == b).any()], dtype=np.int32)
+    out["shown"] = shown
+    out["shown_trajs"] = torch.cat(trajs_all).numpy()[shown].astype(np.float32)
+    out["shown_probs"] = torch.cat(probs_all).numpy()[shown].astype(np.float32)
+    _atomic_savez(path / EVAL_FILE, **out)
     return out
+
+
+def cmd_evaluate(args: argparse.Namespace) -> int:
+    """`EVAL_FILE` of the named runs (default: every finished run with a local checkpoint)."""
+    runs = [Path(r) for r in args.runs] or sorted(
+        p for p in RESULTS.glob("*__*__s*") if finished(p, _planned_epochs(p)) and
+        (p / "checkpoints" / "last.ckpt").is_file())
+    failed = 0
+    for p in runs:
+        try:
+            ev = evaluate_run(p)
+        except (OSError, ValueError, RuntimeError) as err:
+            print(f"{p.name}: not evaluated: {err}")
+            failed += 1
+            continue
+        print(f"{p.name}: {EVAL_FILE}, minFDE6 {ev['minFDE'].mean():.2f} m, MR {ev['miss'].mean():.3f} "
+              f"({len(ev['minFDE'])} samples)")
+    return 1 if failed else 0
 
 
 def epoch_seconds(hist: list[dict]) -> float:
@@ -271,7 +369,7 @@ def run_settings(path: Path) -> dict:
     return {"method": loss.method, "T0": float(T0), "rho": float(rho), "measured": measured,
             "schedule": str(loss.get("schedule", "-")), "regression": str(loss.get("regression", "nll")),
             "assign": str(loss.get("assign", "ade")), "queries": cfg.model.get("num_queries"),
-            "epochs": int(cfg.trainer.max_epochs), "val_dir": str(cfg.data.val_dir)}
+            "epochs": int(cfg.trainer.max_epochs), "val_dir": str(local_data_config(path).val_dir)}
 
 
 def is_grid(loss: str) -> bool:
@@ -360,16 +458,15 @@ def cmd_report(args: argparse.Namespace) -> int:
     if not runs:
         print(f"no finished runs under {RESULTS}; run `python -m studies.wta run` first")
         return 1
-    # git holds only metrics.json, history.csv and resolved_config.yaml per run: the per-sample tables
-    # need each run's local checkpoint (or its eval.npz)
-    local = [p for p in runs if (p / "checkpoints" / "last.ckpt").is_file() or (p / "eval.npz").is_file()]
+    # the per-sample tables need each run's eval.npz (committed; `run` writes it when a run ends) or its
+    # local checkpoint to make one from
+    local = [p for p in runs if read_eval(p) is not None or (p / "checkpoints" / "last.ckpt").is_file()]
     if not local:
-        print(f"{len(runs)} finished runs under {RESULTS}, none with a local checkpoint or eval.npz (git keeps "
-              "only metrics.json, history.csv and resolved_config.yaml): the report evaluates checkpoints, "
-              "so train the runs here first (`make study`)")
+        print(f"{len(runs)} finished runs under {RESULTS}, none with {EVAL_FILE} or a local checkpoint: "
+              "these runs predate the evaluation file; train them again (`make study`)")
         return 1
     if len(local) < len(runs):
-        print(f"skipping {len(runs) - len(local)} finished runs without a local checkpoint: "
+        print(f"skipping {len(runs) - len(local)} finished runs without {EVAL_FILE} or a local checkpoint: "
               + ", ".join(p.name for p in runs if p not in local))
     runs = local
     table: dict[tuple[str, str], list[dict]] = {}
@@ -378,6 +475,7 @@ def cmd_report(args: argparse.Namespace) -> int:
     for p in runs:
         model, loss, seed = p.name.split("__")
         ev = evaluate_run(p)
+        _ensure_split(p)  # the reference rows and scene plots read the validation split
         evals[(model, loss, seed)] = ev
         row = summarise(ev)
         hist = read_history(p / "history.csv")
@@ -579,20 +677,22 @@ def _learning_curves(plt, evals, main_keys, out: Path) -> None:
     plt.close(fig)
 
 
-def _scene_grid(plt, pair, model: str, path: Path, n: int = 4) -> None:
-    """Rows: WTA, aWTA; columns: the same validation samples, one per branch (rarest first)."""
-    from unitraj_awta.data.dataset import collate_samples
-    from unitraj_awta.module import datamodule_for, load_module
+def _scene_grid(plt, pair, model: str, path: Path) -> None:
+    """Rows: WTA, aWTA; columns: the same validation samples, one per branch (rarest first), drawn from
+    each run's `EVAL_FILE` (``shown_*``) on the validation split of the WTA run."""
+    from hydra.utils import instantiate
 
-    dm = datamodule_for(load_module(run_dir(model, "wta", 0) / "checkpoints" / "last.ckpt"), {"synthetic": None})
+    from unitraj_awta.data.dataset import collate_samples
+
+    data_cfg = local_data_config(run_dir(model, "wta", 0))
+    data_cfg.synthetic = None
+    dm = instantiate(data_cfg)
     dm.setup("validate")
     ds = dm.datasets["val"]
-    ev0 = pair[0][1]
-    # one sample of each branch, the rarest first (U-turn, left, right, straight)
-    order = [int(np.flatnonzero(ev0["label"] == b)[0]) for b in (3, 2, 1, 0) if (ev0["label"] == b).any()][:n]
+    n = len(pair[0][1]["shown"])
     fig, axes = plt.subplots(2, n, figsize=(4 * n, 8), squeeze=False)
     for row, (loss, ev) in enumerate(pair):
-        for col, k in enumerate(order):
+        for col, k in enumerate(ev["shown"]):
             ax = axes[row, col]
             i = int(ev["index"][k])
             b = collate_samples([ds[i]])
@@ -603,7 +703,7 @@ def _scene_grid(plt, pair, model: str, path: Path, n: int = 4) -> None:
             ax.plot(hist[:, 0], hist[:, 1], "k-", lw=2)
             gt = b.target[0].numpy()[b.target_mask[0].numpy()]
             ax.plot(gt[:, 0], gt[:, 1], "g--", lw=2, label="ground truth")
-            for t, p in zip(ev["trajs"][k], ev["probs"][k]):
+            for t, p in zip(ev["shown_trajs"][col], ev["shown_probs"][col]):
                 ax.plot(t[:, 0], t[:, 1], color="tab:red", alpha=0.25 + 0.75 * float(p), lw=1.5)
                 ax.plot(t[-1, 0], t[-1, 1], "o", color="tab:red", alpha=0.25 + 0.75 * float(p), ms=3)
             ax.set_aspect("equal")
@@ -640,12 +740,14 @@ def main(argv: list[str] | None = None) -> int:
     g.add_argument("--T0s", nargs="+", type=float, default=[2.0, 10.0, 30.0])
     g.add_argument("--rhos", nargs="+", type=float, default=[0.7, 0.834, 0.9])
     g.add_argument("--linear", action="store_true", help="also the linear schedule from each T0")
+    ev = sub.add_parser("evaluate", help=f"write {EVAL_FILE} of finished runs from their local checkpoints")
+    ev.add_argument("runs", nargs="*", help="run folders (default: every finished run with a checkpoint)")
     rep = sub.add_parser("report")
     rep.add_argument("--out", default=str(ROOT / "docs" / "study"))
     rep.add_argument("--benchmarks", default=str(ROOT / "BENCHMARKS.md"),
                      help="fill its <!-- study:NAME --> blocks with the tables ('' = leave it alone)")
     args = ap.parse_args(argv)
-    return {"run": cmd_run, "grid": cmd_grid, "report": cmd_report}[args.cmd](args)
+    return {"run": cmd_run, "grid": cmd_grid, "evaluate": cmd_evaluate, "report": cmd_report}[args.cmd](args)
 
 
 if __name__ == "__main__":

@@ -2,6 +2,7 @@
 
 import json
 import math
+from pathlib import Path
 from types import SimpleNamespace
 
 import pytest
@@ -62,6 +63,10 @@ def test_pool_makes_model_overrides_once_per_model_and_hands_them_to_every_run(m
     jobs = [("mtr_tiny", "wta", 0), ("mtr_tiny", "awta", 0), ("wayformer_tiny", "wta", 1)]
     assert study_wta._pool(jobs, args) == 0
     assert sorted(calls) == ["mtr_tiny", "wayformer_tiny"]  # not once per run
+    # every finished run is evaluated at once, in its own process: eval.npz is what the report reads
+    evals = sorted(Path(c[-1]).name for c in cmds if c[1:4] == ["-m", "studies.wta", "evaluate"])
+    assert evals == ["mtr_tiny__awta__s0", "mtr_tiny__wta__s0", "wayformer_tiny__wta__s1"]
+    cmds = [c for c in cmds if "train.py" in c]
     by_dir = {next(a for a in c if a.startswith("hydra.sweep.subdir=")).split("=")[1]: c for c in cmds}
     assert set(by_dir) == {"mtr_tiny__wta__s0", "mtr_tiny__awta__s0", "wayformer_tiny__wta__s1"}
     assert "model.x=mtr_tiny" in by_dir["mtr_tiny__awta__s0"] and "trainer.x=1" in by_dir["mtr_tiny__awta__s0"]
@@ -87,7 +92,7 @@ def test_awta_auto_runs_awta_with_the_papers_rule(monkeypatch, tmp_path):
                            train_scenes=5, val_scenes=2)
     study_wta.launch("wayformer_tiny", "awta_auto", 0, args)
     study_wta.launch("mlp_reference", "wta", 0, args, model_args=study_wta.model_overrides("mlp_reference", args))
-    auto, mlp = cmds
+    auto, mlp = [c for c in cmds if "train.py" in c]
     assert "loss=awta" in auto and "loss.T0=auto" in auto and "loss.cool_by=0.66" in auto
     assert "loss.T0=10.0" not in auto  # the fixed schedule is not added on top
     assert "hydra.sweep.subdir=wayformer_tiny__awta_auto__s0" in auto
@@ -117,9 +122,9 @@ def test_plan_steps_parse_and_end_with_the_report(capsys):
     assert printed[0] == "python -m studies.wta run" and len(printed) == len(plan.PLAN)
 
 
-def test_report_from_committed_files_only_names_what_is_missing(monkeypatch, tmp_path, capsys):
-    """What git keeps of a run (metrics, history, resolved config) is not enough to evaluate it: the report
-    says so instead of failing on a missing checkpoint."""
+def test_report_of_runs_without_an_evaluation_names_what_is_missing(monkeypatch, tmp_path, capsys):
+    """A run from before eval.npz (metrics, history, resolved config only) with no local checkpoint cannot be
+    evaluated: the report says so instead of failing."""
     run = tmp_path / "wayformer_tiny__wta__s0"
     run.mkdir()
     (run / "metrics.json").write_text(json.dumps({"epoch": 2, "minFDE6": 1.0}))
@@ -127,7 +132,7 @@ def test_report_from_committed_files_only_names_what_is_missing(monkeypatch, tmp
     (run / "history.csv").write_text("epoch,val/minFDE6\n0,1.0\n")
     monkeypatch.setattr(study_wta, "RESULTS", tmp_path)
     assert study_wta.main(["report", "--out", str(tmp_path / "out"), "--benchmarks", ""]) == 1
-    assert "none with a local checkpoint" in capsys.readouterr().out
+    assert "none with eval.npz or a local checkpoint" in capsys.readouterr().out
 
 
 def test_study_trains_the_tiny_models_at_their_budgets_lr_and_the_overrides_compose():
@@ -147,3 +152,66 @@ def test_study_trains_the_tiny_models_at_their_budgets_lr_and_the_overrides_comp
         over = list(study_wta.MODEL_SETTINGS[mtr])  # model_overrides would also make the intention points
         with initialize_config_dir(str(study_wta.ROOT / "conf"), version_base="1.3"):
             assert compose("train", [f"model={mtr}", *over]).model.optimizer.lr == 1e-3
+
+
+def _committed_run(run, loss: str, split: str, minfde, labels):
+    """The files git keeps of a finished study run, trained in another checkout (its split paths do
+    not exist here): resolved_config.yaml, metrics.json, history.csv and eval.npz."""
+    import numpy as np
+    from omegaconf import OmegaConf
+
+    cfg = OmegaConf.load(study_wta.ROOT / "studies/results/wta/wayformer_tiny__wta__s0/resolved_config.yaml")
+    cfg.data.train_dir, cfg.data.val_dir = f"/elsewhere/data/study/{split}/train", f"/elsewhere/data/study/{split}/val"
+    cfg.data.synthetic = {"train_scenes": 3, "val_scenes": 2, "seed": 0}
+    cfg.trainer.max_epochs = 2
+    if loss == "awta":
+        cfg.loss = {"method": "awta", "T0": 10.0, "rho": 0.834, "schedule": "exp", "regression": "nll"}
+    run.mkdir(parents=True)
+    OmegaConf.save(cfg, run / "resolved_config.yaml")
+    (run / "metrics.json").write_text(json.dumps({"epoch": 1, "minFDE6": float(np.mean(minfde))}))
+    (run / "history.csv").write_text("epoch,minFDE6,temperature\n0,9.0,10.0\n1,5.0,8.34\n")
+    n = len(minfde)
+    study_wta._atomic_savez(
+        run / study_wta.EVAL_FILE, minFDE=np.array(minfde, np.float32), minADE=np.ones(n, np.float32),
+        miss=np.array([f > 2 for f in minfde], np.float32), brier=np.array(minfde, np.float32) + 0.5,
+        winner=np.arange(n, dtype=np.int8) % 6, cover=np.ones(n, np.float32), label=np.array(labels, np.int8),
+        index=np.arange(n, dtype=np.int32), cv_fde=np.full(n, 20.0, np.float32), shown=np.arange(2, dtype=np.int32),
+        shown_trajs=np.zeros((2, 6, 60, 2), np.float32), shown_probs=np.full((2, 6), 1 / 6, np.float32))
+
+
+def test_report_is_rebuilt_from_the_committed_files_alone(monkeypatch, tmp_path):
+    """No checkpoint on this machine, split paths of another checkout: eval.npz beside the other files
+    is enough, and the validation split is remade here (under DATA) for the reference rows and plots."""
+    monkeypatch.setattr(study_wta, "RESULTS", tmp_path / "results")
+    monkeypatch.setattr(study_wta, "DATA", tmp_path / "data")
+    split = "synthetic_s0_n3_2_test"
+    _committed_run(study_wta.run_dir("wayformer_tiny", "wta", 0), "wta", split, [2.0, 4.0], [3, 0])
+    _committed_run(study_wta.run_dir("wayformer_tiny", "awta", 0), "awta", split, [1.0, 1.5], [3, 0])
+    out = tmp_path / "out"
+    assert study_wta.main(["report", "--out", str(out), "--benchmarks", ""]) == 0
+    assert (tmp_path / "data" / split / "val" / "manifest.json").is_file()
+    table = (out / "table.md").read_text()
+    wta_row = next(line for line in table.splitlines() if line.startswith("| wayformer_tiny | wta |"))
+    assert "| 3.00 |" in wta_row and "| 0.500 |" in wta_row  # minFDE6 mean of 2 and 4, MR 1 of 2
+    assert "| reference | oracle |" in table
+    assert "| wayformer_tiny | awta | 1 | 0.417 |" in table  # paired ratio 1.25 / 3.0
+    assert (out / "wta_vs_awta_wayformer_tiny.png").is_file()
+
+
+def test_an_evaluation_file_of_an_older_layout_or_older_than_the_checkpoint_is_not_read(tmp_path):
+    import os
+
+    import numpy as np
+
+    run = tmp_path / "run"
+    run.mkdir()
+    np.savez(run / study_wta.EVAL_FILE, minFDE=np.ones(2))  # the old cache: no per-branch samples to draw
+    assert study_wta.read_eval(run) is None
+    _committed_run(tmp_path / "r2", "wta", "s", [2.0, 4.0], [3, 0])
+    assert study_wta.read_eval(tmp_path / "r2")["minFDE"].tolist() == [2.0, 4.0]
+    (tmp_path / "r2" / "checkpoints").mkdir()
+    ckpt = tmp_path / "r2" / "checkpoints" / "last.ckpt"
+    ckpt.write_bytes(b"")
+    t = (tmp_path / "r2" / study_wta.EVAL_FILE).stat().st_mtime
+    os.utime(ckpt, (t + 10, t + 10))  # the run trained on after its evaluation
+    assert study_wta.read_eval(tmp_path / "r2") is None
