@@ -131,9 +131,12 @@ def launch(model: str, loss: str, seed: int, args: argparse.Namespace, extra: tu
     tag = args.tag if tag is None else tag
     out = run_dir(model, loss, seed, tag)
     if finished(out, args.epochs):
-        if read_eval(out) is None and (out / "checkpoints" / "last.ckpt").is_file():
+        if read_eval(out) is not None:
+            return f"{out.name}: done", 0
+        if (out / "checkpoints" / "last.ckpt").is_file():
             return _evaluate_in_subprocess(out, "done")  # trained before runs wrote their evaluation
-        return f"{out.name}: done", 0
+        # its history would be continued, not restarted, by a new run in the same folder
+        return f"{out.name}: done, but no {EVAL_FILE} and no checkpoint: remove the folder to train it again", 0
     last = out / "checkpoints" / "last.ckpt"
     resume = [f"ckpt_path={last}"] if last.is_file() else []
     base, variant = LOSS_VARIANTS.get(loss, (loss, ()))

@@ -158,14 +158,19 @@ def _committed_run(run, loss: str, split: str, minfde, labels):
     """The files git keeps of a finished study run, trained in another checkout (its split paths do
     not exist here): resolved_config.yaml, metrics.json, history.csv and eval.npz."""
     import numpy as np
+    from hydra import compose, initialize_config_dir
     from omegaconf import OmegaConf
 
-    cfg = OmegaConf.load(study_wta.ROOT / "studies/results/wta/wayformer_tiny__wta__s0/resolved_config.yaml")
+    from unitraj_awta.config_resolvers import register_resolvers
+
+    register_resolvers()
+    with initialize_config_dir(config_dir=str(study_wta.ROOT / "conf"), version_base=None):
+        cfg = compose("train", overrides=["model=wayformer_tiny", f"loss={loss}", "data=synthetic",
+                                          "trainer.max_epochs=2", "paths.data_dir=/elsewhere/data/study",
+                                          "data.synthetic.train_scenes=3", "data.synthetic.val_scenes=2"])
+    # what train.py writes: the resolved run config (these sections are all the report reads)
+    cfg = OmegaConf.create({k: OmegaConf.to_container(cfg[k], resolve=True) for k in ("data", "loss", "model", "trainer")})
     cfg.data.train_dir, cfg.data.val_dir = f"/elsewhere/data/study/{split}/train", f"/elsewhere/data/study/{split}/val"
-    cfg.data.synthetic = {"train_scenes": 3, "val_scenes": 2, "seed": 0}
-    cfg.trainer.max_epochs = 2
-    if loss == "awta":
-        cfg.loss = {"method": "awta", "T0": 10.0, "rho": 0.834, "schedule": "exp", "regression": "nll"}
     run.mkdir(parents=True)
     OmegaConf.save(cfg, run / "resolved_config.yaml")
     (run / "metrics.json").write_text(json.dumps({"epoch": 1, "minFDE6": float(np.mean(minfde))}))
