@@ -337,10 +337,13 @@ def epoch_seconds(hist: list[dict]) -> float:
 
 
 def summarise(ev: dict) -> dict[str, float]:
-    hist = np.bincount(ev["winner"], minlength=6) / len(ev["winner"])
-    nz = hist[hist > 0]
+    import torch
+
+    from unitraj_awta.metrics import effective_hypotheses
+
+    counts = torch.from_numpy(np.bincount(np.asarray(ev["winner"], np.int64), minlength=6))
     row = {"minADE6": ev["minADE"].mean(), "minFDE6": ev["minFDE"].mean(), "MR": ev["miss"].mean(),
-           "brier_minFDE6": ev["brier"].mean(), "eff_hyp": float(np.exp(-(nz * np.log(nz)).sum())),
+           "brier_minFDE6": ev["brier"].mean(), "eff_hyp": effective_hypotheses(counts),
            "covered": ev["cover"].mean()}
     for b in range(4):
         sel = ev["label"] == b
@@ -519,6 +522,7 @@ def cmd_report(args: argparse.Namespace) -> int:
     sens = _sensitivity(plt, table, settings, evals, out, main_refs)
     few = _fewer_hypotheses(table, settings, out, main_refs)
     _learning_curves(plt, evals, main_keys, out)
+    _hypotheses_curves(plt, evals, main_keys, out)
     for model in sorted({m for m, _ in main_keys}):
         pair = [(lo, evals.get((model, lo, "s0"))) for lo in ("wta", "awta")]
         if any(ev is None for _, ev in pair):
@@ -619,11 +623,11 @@ def _sensitivity(plt, table, settings, evals, out: Path, refs: dict | None = Non
                     st = settings[k]
                     label = f"T0={st['T0']:g} " + (f"rho={st['rho']:g}" if st["schedule"] == "exp" else "linear")
                     label += f" ({st['epochs']} ep)" if st["epochs"] != budget else ""
-                    ax.semilogx(T, [h["minFDE6"] for h in hist], marker=".", label=label, color=colour,
+                    ax.semilogx(T, [h["minADE6"] for h in hist], marker=".", label=label, color=colour,
                                 linestyle="--" if st["schedule"] == "linear" else "-")
             ax.invert_xaxis()
             ax.set_xlabel("temperature T of the epoch (m of ADE, falling to the right)")
-            ax.set_ylabel("val minFDE6 after the epoch (m)")
+            ax.set_ylabel("val minADE6 after the epoch (m, the unit of T)")
             ax.set_title(f"{model}: aWTA, seed 0")
             ax.legend(fontsize=7, ncol=2)
         fig.tight_layout()
@@ -677,6 +681,42 @@ def _learning_curves(plt, evals, main_keys, out: Path) -> None:
         ax.legend(loc="upper center", ncol=3, fontsize=8)
     fig.tight_layout()
     fig.savefig(out / "learning_curves.png", dpi=110)
+    plt.close(fig)
+
+
+def _hypotheses_curves(plt, evals, main_keys, out: Path) -> None:
+    """Effective number of hypotheses (val ``eff_hyp``, logged every epoch) per epoch, mean over seeds, per
+    model and loss; aWTA's temperature on a second axis. Runs whose history predates the column are left out."""
+    curves = {}
+    for model, loss in main_keys:
+        hists = [h for h in _histories(evals, model, loss) if h and "eff_hyp" in h[0]]
+        if hists:
+            curves[(model, loss)] = hists
+    path = out / "effective_hypotheses.png"
+    models = sorted({m for m, _ in curves})
+    if not models:
+        path.unlink(missing_ok=True)  # a figure of an earlier report would not match these runs
+        return
+    fig, axes = plt.subplots(1, len(models), figsize=(6.5 * len(models), 4.2), squeeze=False)
+    for ax, model in zip(axes[0], models):
+        for (m, loss), hists in sorted(curves.items()):
+            if m != model:
+                continue
+            n = min(len(h) for h in hists)
+            ep = [hists[0][i]["epoch"] for i in range(n)]
+            ax.plot(ep, [np.mean([h[i]["eff_hyp"] for h in hists]) for i in range(n)], marker=".",
+                    label=f"{loss} ({len(hists)} seeds)")
+            if loss == "awta":
+                tax = ax.twinx()
+                tax.semilogy(ep, [hists[0][i].get("temperature", math.nan) for i in range(n)], "k:")
+                tax.set_ylabel("aWTA temperature T (m, dotted)")
+        ax.set_ylim(0.9, 6.1)
+        ax.set_title(f"{model}: hypotheses that win, exp(entropy of the winner shares)", fontsize=9)
+        ax.set_xlabel("epoch")
+        ax.set_ylabel("effective hypotheses on val (1 = collapsed, 6 = all used)")
+        ax.legend(loc="lower right", fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
     plt.close(fig)
 
 

@@ -52,8 +52,9 @@ def test_a_run_without_a_user_logger_writes_its_history(tmp_path):
     run = train_tiny(tmp_path, "logger=none", "trainer.max_epochs=2")
     header, body = rows(run / "history.csv")
     assert header[:4] == ["minADE6", "minFDE6", "miss_rate", "brier_minFDE6"]
-    for key in ("epoch", "global_step", "train_loss", "lr", "train_epoch_s", "temperature"):
+    for key in ("epoch", "global_step", "train_loss", "lr", "train_epoch_s", "temperature", "eff_hyp"):
         assert key in header, key
+    assert all(1.0 <= float(r["eff_hyp"]) <= 6.0 for r in body)  # exp(entropy) of 6 modes' win shares
     assert [int(r["epoch"]) for r in body] == [0, 1] and [int(r["global_step"]) for r in body] == [1, 2]
     assert float(body[1]["minFDE6"]) == pytest.approx(json.loads((run / "metrics.json").read_text())["minFDE6"])
     assert sorted(p.name for p in run.iterdir() if p.suffix == ".csv") == ["history.csv"]  # nothing else of it

@@ -1,5 +1,8 @@
 """Metrics against av2's reference implementation, and the epoch aggregation (docs/method.md §4)."""
 
+import math
+from types import SimpleNamespace
+
 import numpy as np
 import pytest
 import torch
@@ -111,3 +114,31 @@ def test_breakdowns_by_object_trajectory_and_kalman():
     assert [names[i] for i in idx] == [kalman_bucket(float(x)) for x in batch.kalman_difficulty]
     ev.reset()
     assert ev.compute()["count"] == 0
+
+
+def test_effective_hypotheses_counts_how_many_modes_win():
+    from unitraj_awta.metrics import effective_hypotheses
+
+    assert effective_hypotheses(torch.tensor([5.0, 0, 0, 0, 0, 0])) == pytest.approx(1.0)
+    assert effective_hypotheses(torch.ones(6)) == pytest.approx(6.0)
+    assert effective_hypotheses(torch.tensor([2.0, 1, 1, 0, 0, 0])) == pytest.approx(2 ** 1.5)
+    assert math.isnan(effective_hypotheses(torch.zeros(6)))
+
+
+def test_evaluator_reports_the_winner_histogram_of_the_kept_samples_with_ground_truth():
+    """eff_hyp counts the mode of least FDE per sample; padding rows (keep=False) and samples without a
+    valid step are not counted, and reset clears it."""
+    T = 4
+    batch = SimpleNamespace(target=torch.zeros(4, T, 5), target_mask=torch.ones(4, T, dtype=torch.bool))
+    batch.target_mask[3] = False  # no ground truth
+    pred = torch.full((4, 6, T, 2), 10.0)
+    for b, k in enumerate([0, 0, 1, 2]):
+        pred[b, k] = 0.0  # mode k is exact for sample b
+    probs = torch.full((4, 6), 1 / 6)
+    ev = ForecastEvaluator()
+    vals = ev.update(pred, probs, batch, keep=torch.tensor([True, True, True, True]))
+    assert vals["winner"][:3].tolist() == [0.0, 0.0, 1.0] and math.isnan(vals["winner"][3])
+    assert ev.compute()["eff_hyp"] == pytest.approx(math.exp(-(2 / 3 * math.log(2 / 3) + 1 / 3 * math.log(1 / 3))))
+    ev.reset()
+    ev.update(pred, probs, batch, keep=torch.tensor([True, False, True, True]))
+    assert ev.compute()["eff_hyp"] == pytest.approx(2.0)  # winners 0 and 1, once each

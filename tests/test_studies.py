@@ -174,7 +174,7 @@ def _committed_run(run, loss: str, split: str, minfde, labels):
     run.mkdir(parents=True)
     OmegaConf.save(cfg, run / "resolved_config.yaml")
     (run / "metrics.json").write_text(json.dumps({"epoch": 1, "minFDE6": float(np.mean(minfde))}))
-    (run / "history.csv").write_text("epoch,minFDE6,temperature\n0,9.0,10.0\n1,5.0,8.34\n")
+    (run / "history.csv").write_text("epoch,minADE6,minFDE6,eff_hyp,temperature\n0,3.0,9.0,1.0,10.0\n1,2.0,5.0,4.5,8.34\n")
     n = len(minfde)
     study_wta._atomic_savez(
         run / study_wta.EVAL_FILE, minFDE=np.array(minfde, np.float32), minADE=np.ones(n, np.float32),
@@ -200,7 +200,7 @@ def test_report_is_rebuilt_from_the_committed_files_alone(monkeypatch, tmp_path)
     assert "| 3.00 |" in wta_row and "| 0.500 |" in wta_row  # minFDE6 mean of 2 and 4, MR 1 of 2
     assert "| reference | oracle |" in table
     assert "| wayformer_tiny | awta | 1 | 0.417 |" in table  # paired ratio 1.25 / 3.0
-    assert (out / "wta_vs_awta_wayformer_tiny.png").is_file()
+    assert (out / "wta_vs_awta_wayformer_tiny.png").is_file() and (out / "effective_hypotheses.png").is_file()
 
 
 def test_an_evaluation_file_of_an_older_layout_or_older_than_the_checkpoint_is_not_read(tmp_path):

@@ -42,7 +42,8 @@ def forecasting_metrics(pred_trajs: Tensor, pred_probs: Tensor, gt_trajs: Tensor
         miss_threshold: metres.
 
     Returns:
-        dict of [B] float64 tensors with keys `SAMPLE_KEYS`.
+        dict of [B] float64 tensors with keys `SAMPLE_KEYS`, plus ``winner``: the index j of the mode of
+        least FDE (as a float, NaN without a valid step), for `WinnerHistogram`.
     """
     if pred_trajs.dim() != 4 or pred_trajs.shape[-1] != 2:
         raise ValueError(f"pred_trajs must be [B, K, T, 2], got {tuple(pred_trajs.shape)}")
@@ -68,6 +69,7 @@ def forecasting_metrics(pred_trajs: Tensor, pred_probs: Tensor, gt_trajs: Tensor
         "brier_minFDE": min_fde + (1.0 - p_best) ** 2,
         "wADE": (probs * ade).sum(-1),
         "wFDE": (probs * fde).sum(-1),
+        "winner": best.double(),
     }
     has_gt = n_valid > 0
     nan = torch.full((), float("nan"), dtype=torch.float64, device=pred.device)
@@ -140,6 +142,44 @@ class ForecastingMetrics(Metric):
         return out
 
 
+def effective_hypotheses(counts: Tensor) -> float:
+    """exp(entropy) of a winner histogram [K]: K when every hypothesis is the closest equally often, 1 when
+    one hypothesis is closest for every sample (the others are dead or duplicates); NaN with no sample."""
+    total = counts.sum()
+    if total <= 0:
+        return float("nan")
+    p = counts[counts > 0].double() / total
+    return float(torch.exp(-(p * p.log()).sum()))
+
+
+class WinnerHistogram(Metric):
+    """How often each of the K hypotheses a model outputs is the closest to the ground truth (the argmin of
+    FDE, as minFDE), summed over processes. ``eff_hyp`` (`effective_hypotheses`) follows mode collapse
+    epoch by epoch. The index is the model's own mode order: for models that output their K modes as
+    they are (`select_top` with K = k), a hypothesis' identity; after NMS or a top-k, a rank."""
+
+    full_state_update = False
+    higher_is_better = True
+    counts: Tensor  # [K] (a metric state)
+
+    def __init__(self, num_modes: int = 6, **kwargs) -> None:
+        super().__init__(**kwargs)
+        self.add_state("counts", default=torch.zeros(num_modes, dtype=torch.float64), dist_reduce_fx="sum")
+
+    def update(self, winner: Tensor, keep: Tensor | None = None) -> None:
+        """winner: [B] float mode indices (`forecasting_metrics`'s ``winner``, NaN = no ground truth)."""
+        use = torch.isfinite(winner)
+        if keep is not None:
+            use = use & keep.bool()
+        idx = winner[use].long()
+        if idx.numel() and int(idx.max()) >= self.counts.numel():
+            raise ValueError(f"winner index {int(idx.max())} but the histogram has {self.counts.numel()} modes")
+        self.counts.index_add_(0, idx, torch.ones_like(idx, dtype=self.counts.dtype))
+
+    def compute(self) -> dict[str, float]:
+        return {"eff_hyp": effective_hypotheses(self.counts)}
+
+
 def kalman_bucket_index(difficulty: Tensor) -> Tensor:
     """[B] Kalman errors (m) -> [B] long bucket index into `labels.KALMAN_BUCKETS` (easy/medium/hard)."""
     edges = torch.tensor([hi for _, _, hi in KALMAN_BUCKETS[:-1]], dtype=difficulty.dtype, device=difficulty.device)
@@ -149,7 +189,7 @@ def kalman_bucket_index(difficulty: Tensor) -> Tensor:
 class ForecastEvaluator(nn.Module):
     """Overall metrics and, optionally, breakdowns by object type, trajectory type and Kalman difficulty.
 
-    Reported keys: ``minADE6`` ... and ``count`` overall; with breakdowns also
+    Reported keys: ``minADE6`` ..., ``count`` and ``eff_hyp`` (`WinnerHistogram`) overall; with breakdowns also
     ``object_type/VEHICLE/minFDE6``, ``trajectory_type/LEFT_TURN/miss_rate``, ``kalman/hard/count`` ...
     """
 
@@ -162,6 +202,7 @@ class ForecastEvaluator(nn.Module):
         super().__init__()
         self.num_modes, self.miss_threshold, self.breakdowns = num_modes, float(miss_threshold), breakdowns
         self.overall = ForecastingMetrics(num_modes=num_modes)
+        self.winners = WinnerHistogram(num_modes)
         if breakdowns:
             self.by_object = ForecastingMetrics([t.name for t in ObjectType], num_modes=num_modes)
             self.by_trajectory = ForecastingMetrics([t.name for t in TrajectoryType], num_modes=num_modes)
@@ -172,6 +213,7 @@ class ForecastEvaluator(nn.Module):
         values = forecasting_metrics(pred_trajs, pred_probs, batch.target[..., 0:2], batch.target_mask,
                                      self.miss_threshold)
         self.overall.update(values, keep=keep)
+        self.winners.update(values["winner"], keep)
         if self.breakdowns:
             self.by_object.update(values, batch.object_type, keep)
             self.by_trajectory.update(values, batch.trajectory_type, keep)
@@ -179,7 +221,7 @@ class ForecastEvaluator(nn.Module):
         return values
 
     def compute(self) -> dict[str, float]:
-        out = dict(self.overall.compute())
+        out = {**self.overall.compute(), **self.winners.compute()}
         if self.breakdowns:
             for prefix, metric in (("object_type", self.by_object), ("trajectory_type", self.by_trajectory),
                                    ("kalman", self.by_kalman)):
@@ -188,5 +230,5 @@ class ForecastEvaluator(nn.Module):
 
     def reset(self) -> None:
         for m in self.children():
-            if isinstance(m, ForecastingMetrics):  # every child is one
+            if isinstance(m, Metric):  # every child is one
                 m.reset()
