@@ -17,9 +17,9 @@ encoder_knn: 8
 agent_hidden: 48
 agent_layers: 2
 agent_pre_layers: 1
-map_hidden: 32
-map_layers: 3
-map_pre_layers: 1
+map_hidden: 64            # the map PointNet of mtr.yaml (64 wide, 5 layers, 3 before the pool): at 32 / 3 / 1 the
+map_layers: 5             # study's WTA run plateaued at 5.3-6.3 m from epoch 11 (docs/method.md §7.10)
+map_pre_layers: 3
 d_decoder: 48
 d_map_decoder: 32
 decoder_layers: 6
