@@ -147,11 +147,53 @@ def launch(model: str, loss: str, seed: int, args: argparse.Namespace, extra: tu
            f"hydra.sweep.dir={out.parent}", f"hydra.sweep.subdir={out.name}"]
     env = dict(os.environ, WANDB_MODE="disabled", OMP_NUM_THREADS="1", MKL_NUM_THREADS="1")
     out.mkdir(parents=True, exist_ok=True)
+    note_machine(out, resumed=bool(resume))
     with open(out / "train.log", "a") as log:
         rc = subprocess.call(cmd, cwd=ROOT, env=env, stdout=log, stderr=subprocess.STDOUT)
     if rc != 0:
         return f"{out.name}: failed (rc {rc}, see train.log)", rc
     return _evaluate_in_subprocess(out, "ok")
+
+
+MACHINE_FILE = "machine.json"
+
+
+def cpu_name() -> str:
+    """The CPU's model name (Linux /proc/cpuinfo; `platform.processor()` elsewhere)."""
+    import platform
+
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or platform.machine()
+
+
+def note_machine(out: Path, resumed: bool) -> None:
+    """Append this launch's machine to the run's `MACHINE_FILE` (committed): float results differ between
+    CPU models (other kernels), and a resumed run may have trained on more than one."""
+    import datetime
+
+    path = out / MACHINE_FILE
+    try:
+        entries = json.loads(path.read_text()) if path.is_file() else []
+    except ValueError:
+        entries = []
+    entries.append({"started": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
+                    "resumed": resumed, "cpu": cpu_name(), "cores": os.cpu_count(), "threads": 1})
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(json.dumps(entries, indent=1) + "\n")
+    tmp.replace(path)
+
+
+def run_cpus(path: Path) -> list[str]:
+    """The CPU models a run trained on (its `MACHINE_FILE`; empty for runs from before the file)."""
+    try:
+        return sorted({e["cpu"] for e in json.loads((path / MACHINE_FILE).read_text())})
+    except (OSError, ValueError, KeyError, TypeError):
+        return []
 
 
 def _evaluate_in_subprocess(out: Path, status: str) -> tuple[str, int]:
@@ -509,6 +551,12 @@ def cmd_report(args: argparse.Namespace) -> int:
         cv = evals[next(k for k in evals if k[:2] == main_keys[0])]["cv_fde"]
         lines.append(f"Constant-velocity reference (one hypothesis, Kalman filter on the history): FDE {cv.mean():.2f} m, "
                      f"MR@2m {(cv > 2.0).mean():.3f}.")
+    cpus: dict[str, int] = {}
+    for p in runs:
+        for cpu in run_cpus(p) or ["not recorded"]:
+            cpus[cpu] = cpus.get(cpu, 0) + 1
+    lines += ["", "Trained on (runs per CPU model, `machine.json`; float results differ between CPU models): " +
+              "; ".join(f"{cpu}: {n}" for cpu, n in sorted(cpus.items()))]
     lines += ["", "gain: the fraction of the attainable gain, (CV - minFDE6) / (CV - oracle), with the reference "
               "rows of the run's validation split (`studies/references.py`)."]
     ratios = ratio_table(table, main_keys)

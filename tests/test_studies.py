@@ -67,6 +67,10 @@ def test_pool_makes_model_overrides_once_per_model_and_hands_them_to_every_run(m
     evals = sorted(Path(c[-1]).name for c in cmds if c[1:4] == ["-m", "studies.wta", "evaluate"])
     assert evals == ["mtr_tiny__awta__s0", "mtr_tiny__wta__s0", "wayformer_tiny__wta__s1"]
     cmds = [c for c in cmds if "train.py" in c]
+    # each launch notes the CPU it trains on (results differ between CPU models)
+    machine = json.loads((tmp_path / "mtr_tiny__wta__s0" / "machine.json").read_text())
+    assert len(machine) == 1 and machine[0]["cpu"] == study_wta.cpu_name() and machine[0]["resumed"] is False
+    assert study_wta.run_cpus(tmp_path / "mtr_tiny__wta__s0") == [study_wta.cpu_name()]
     by_dir = {next(a for a in c if a.startswith("hydra.sweep.subdir=")).split("=")[1]: c for c in cmds}
     assert set(by_dir) == {"mtr_tiny__wta__s0", "mtr_tiny__awta__s0", "wayformer_tiny__wta__s1"}
     assert "model.x=mtr_tiny" in by_dir["mtr_tiny__awta__s0"] and "trainer.x=1" in by_dir["mtr_tiny__awta__s0"]
@@ -199,6 +203,7 @@ def test_report_is_rebuilt_from_the_committed_files_alone(monkeypatch, tmp_path)
     wta_row = next(line for line in table.splitlines() if line.startswith("| wayformer_tiny | wta |"))
     assert "| 3.00 |" in wta_row and "| 0.500 |" in wta_row  # minFDE6 mean of 2 and 4, MR 1 of 2
     assert "| reference | oracle |" in table
+    assert "Trained on (runs per CPU model" in table and "not recorded: 2" in table  # no machine.json here
     assert "| wayformer_tiny | awta | 1 | 0.417 |" in table  # paired ratio 1.25 / 3.0
     assert (out / "wta_vs_awta_wayformer_tiny.png").is_file() and (out / "effective_hypotheses.png").is_file()
 
