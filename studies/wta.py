@@ -140,6 +140,8 @@ def launch(model: str, loss: str, seed: int, args: argparse.Namespace, extra: tu
         return f"{out.name}: done, but no {EVAL_FILE} and no checkpoint: remove the folder to train it again", 0
     last = out / "checkpoints" / "last.ckpt"
     resume = [f"ckpt_path={last}"] if last.is_file() else []
+    if not resume:
+        _drop_partial(out)
     base, variant = LOSS_VARIANTS.get(loss, (loss, ()))
     extra = (*variant, *extra)
     sched = schedule_overrides(args) if base == "awta" and not any(e.startswith("loss.T0") for e in extra) else []
@@ -157,6 +159,16 @@ def launch(model: str, loss: str, seed: int, args: argparse.Namespace, extra: tu
 
 
 MACHINE_FILE = "machine.json"
+
+
+def _drop_partial(out: Path) -> None:
+    """Before a run starts from scratch: remove what an unfinished earlier start left without its checkpoint
+    (e.g. trained in another checkout). Its history.csv would otherwise be continued by the new run."""
+    stale = [f for f in ("history.csv", "metrics.json", EVAL_FILE, MACHINE_FILE) if (out / f).is_file()]
+    for f in stale:
+        (out / f).unlink()
+    if stale:
+        print(f"{out.name}: no checkpoint to resume from; removed the partial {', '.join(stale)}", flush=True)
 
 
 def cpu_name() -> str:
@@ -605,7 +617,7 @@ def fill_blocks(path: Path, blocks: dict[str, str]) -> None:
 
 def _sensitivity(plt, table, settings, evals, out: Path, refs: dict | None = None) -> str:
     """aWTA over T0 x rho (exp) and the linear schedule, Gaussian-NLL regression, per model: a table,
-    a heatmap of minFDE6, and the phase-transition plot (val minFDE6 against the temperature)."""
+    a heatmap of minFDE6, and the phase-transition plot (val minADE6 against the temperature)."""
     keys = sorted((k for k, st in settings.items()
                    if st["method"] == "awta" and st["regression"] == "nll" and not st["measured"]),
                   key=lambda k: (k[0], settings[k]["schedule"], settings[k]["T0"], settings[k]["rho"]))

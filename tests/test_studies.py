@@ -225,3 +225,18 @@ def test_an_evaluation_file_of_an_older_layout_or_older_than_the_checkpoint_is_n
     t = (tmp_path / "r2" / study_wta.EVAL_FILE).stat().st_mtime
     os.utime(ckpt, (t + 10, t + 10))  # the run trained on after its evaluation
     assert study_wta.read_eval(tmp_path / "r2") is None
+
+
+def test_an_unfinished_run_without_its_checkpoint_starts_again_from_clean_files(monkeypatch, tmp_path):
+    """A run stopped in another checkout (its partial files committed, its checkpoint not) trains again from
+    epoch 0: its old history must not be continued by the new run."""
+    monkeypatch.setattr(study_wta, "RESULTS", tmp_path)
+    monkeypatch.setattr(study_wta.subprocess, "call", lambda cmd, **kw: 0)
+    run = tmp_path / "wayformer_tiny__wta__s0"
+    run.mkdir()
+    (run / "metrics.json").write_text(json.dumps({"epoch": 3}))
+    (run / "history.csv").write_text("epoch,minFDE6\n0,9.0\n")
+    args = SimpleNamespace(**_args().__dict__, parallel=1, tag="", set=[], schedule="exp", train_scenes=5, val_scenes=2)
+    study_wta.launch("wayformer_tiny", "wta", 0, args)
+    assert not (run / "history.csv").exists() and not (run / "metrics.json").exists()
+    assert len(json.loads((run / "machine.json").read_text())) == 1  # only this launch
