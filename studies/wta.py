@@ -584,6 +584,8 @@ def cmd_report(args: argparse.Namespace) -> int:
     few = _fewer_hypotheses(table, settings, out, main_refs)
     _learning_curves(plt, evals, main_keys, out)
     _hypotheses_curves(plt, evals, main_keys, out)
+    for old in out.glob("wta_vs_awta_*.png"):  # a model without both seed-0 runs gets no (stale) figure
+        old.unlink()
     for model in sorted({m for m, _ in main_keys}):
         pair = [(lo, evals.get((model, lo, "s0"))) for lo in ("wta", "awta")]
         if any(ev is None for _, ev in pair):

@@ -197,6 +197,8 @@ def test_report_is_rebuilt_from_the_committed_files_alone(monkeypatch, tmp_path)
     _committed_run(study_wta.run_dir("wayformer_tiny", "wta", 0), "wta", split, [2.0, 4.0], [3, 0])
     _committed_run(study_wta.run_dir("wayformer_tiny", "awta", 0), "awta", split, [1.0, 1.5], [3, 0])
     out = tmp_path / "out"
+    out.mkdir()
+    (out / "wta_vs_awta_mtr_tiny.png").write_bytes(b"left by an earlier report")
     assert study_wta.main(["report", "--out", str(out), "--benchmarks", ""]) == 0
     assert (tmp_path / "data" / split / "val" / "manifest.json").is_file()
     table = (out / "table.md").read_text()
@@ -206,6 +208,7 @@ def test_report_is_rebuilt_from_the_committed_files_alone(monkeypatch, tmp_path)
     assert "Trained on (runs per CPU model" in table and "not recorded: 2" in table  # no machine.json here
     assert "| wayformer_tiny | awta | 1 | 0.417 |" in table  # paired ratio 1.25 / 3.0
     assert (out / "wta_vs_awta_wayformer_tiny.png").is_file() and (out / "effective_hypotheses.png").is_file()
+    assert not (out / "wta_vs_awta_mtr_tiny.png").exists()  # the stale figure of a model with no runs is gone
 
 
 def test_an_evaluation_file_of_an_older_layout_or_older_than_the_checkpoint_is_not_read(tmp_path):
