@@ -3,6 +3,7 @@
     python -m studies.wta run    [--models wayformer_tiny mtr_tiny mlp_reference]
                                           [--losses wta rwta ewta dac awta awta_auto]
                                           [--seeds 0 1 2] [--epochs 30] [--parallel 2]
+    python -m studies.wta evaluate [RUN_DIR ...]   # eval.npz from a local checkpoint (run does it itself)
     python -m studies.wta report [--out docs/study]
 
 `run` launches one `train.py -m` job per (model, loss, seed) that has no `metrics.json` yet (a Hydra
