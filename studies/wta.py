@@ -269,13 +269,21 @@ PER_SAMPLE = (("minFDE", np.float32), ("minADE", np.float32), ("miss", np.float3
               ("cv_fde", np.float32))
 
 
-def local_data_config(path: Path):
-    """The data config of a run (its resolved_config.yaml), with split folders that are not on this
-    machine moved under `DATA` (a run trained in another checkout names that checkout's folders); the
-    synthetic block stays, so `data_prep.splits.ensure_synthetic_splits` can remake a missing split."""
+def resolved_config(path: Path):
+    """A run's resolved_config.yaml (the full Hydra config it trained with)."""
     from omegaconf import OmegaConf
 
-    cfg = OmegaConf.load(path / "resolved_config.yaml").data
+    return OmegaConf.load(path / "resolved_config.yaml")
+
+
+def local_data_config(path: Path, run_cfg=None):
+    """The data config of a run (`run_cfg`, else its resolved_config.yaml), with split folders that are
+    not on this machine moved under `DATA` (a run trained in another checkout names that checkout's
+    folders); the synthetic block stays, so `data_prep.splits.ensure_synthetic_splits` can remake a
+    missing split. A copy: the caller may change it."""
+    from omegaconf import OmegaConf
+
+    cfg = OmegaConf.create(OmegaConf.to_container((run_cfg or resolved_config(path)).data, resolve=True))
     for key in ("train_dir", "val_dir"):
         split = Path(str(cfg[key]))
         if not split.is_dir():
@@ -283,13 +291,27 @@ def local_data_config(path: Path):
     return cfg
 
 
-def _ensure_split(path: Path) -> None:
+def val_datamodule(path: Path, **overrides):
+    """The validation datamodule of a run's split as it is on disk (`local_data_config`, set up for
+    "validate"); never generates a split (`_ensure_split` does that). `overrides` set data config keys."""
+    from hydra.utils import instantiate
+
+    data_cfg = local_data_config(path)
+    data_cfg.synthetic = None
+    for key, value in overrides.items():
+        data_cfg[key] = value
+    dm = instantiate(data_cfg)
+    dm.setup("validate")
+    return dm
+
+
+def _ensure_split(path: Path, run_cfg=None) -> None:
     """The synthetic splits a run trained on, made here if this machine lacks them (same seed, same scenes)."""
     from omegaconf import OmegaConf
 
     from data_prep.splits import ensure_synthetic_splits
 
-    cfg = local_data_config(path)
+    cfg = local_data_config(path, run_cfg)
     if not (Path(str(cfg.val_dir)) / "manifest.json").is_file():
         ensure_synthetic_splits(OmegaConf.to_container(cfg, resolve=True))
 
@@ -324,18 +346,13 @@ def evaluate_run(path: Path) -> dict:
     if not ckpt.is_file():
         raise FileNotFoundError(f"{path}: neither a current {EVAL_FILE} nor checkpoints/last.ckpt to evaluate")
     import torch
-    from hydra.utils import instantiate
 
     from unitraj_awta.metrics import forecasting_metrics
     from unitraj_awta.module import load_module
 
     torch.set_num_threads(1)
     module = load_module(ckpt).eval()
-    data_cfg = local_data_config(path)
-    data_cfg.synthetic = None  # evaluate the split as it is: never generate one here
-    data_cfg.val_batch_size = 64
-    dm = instantiate(data_cfg)
-    dm.setup("validate")
+    dm = val_datamodule(path, val_batch_size=64)
     parts: dict[str, list] = {k: [] for k, _ in PER_SAMPLE}
     trajs_all, probs_all = [], []
     with torch.no_grad():
@@ -415,11 +432,10 @@ def _fmt(values: list[float], digits: int = 2) -> str:
     return f"{v.mean():.{digits}f} ± {v.std(ddof=1):.{digits}f}"
 
 
-def run_settings(path: Path) -> dict:
-    """What a run was: model, loss method and schedule, regression, queries, from its resolved config."""
-    from omegaconf import OmegaConf
-
-    cfg = OmegaConf.load(path / "resolved_config.yaml")
+def run_settings(path: Path, run_cfg=None) -> dict:
+    """What a run was: model, loss method and schedule, regression, queries, from its resolved config
+    (`run_cfg`, else read from `path`)."""
+    cfg = run_cfg or resolved_config(path)
     loss = cfg.loss
     T0, rho = loss.get("T0", math.nan), float(loss.get("rho", math.nan))
     measured = isinstance(T0, str) or loss.get("cool_by") is not None
@@ -431,7 +447,7 @@ def run_settings(path: Path) -> dict:
     return {"method": loss.method, "T0": float(T0), "rho": float(rho), "measured": measured,
             "schedule": str(loss.get("schedule", "-")), "regression": str(loss.get("regression", "nll")),
             "assign": str(loss.get("assign", "ade")), "queries": cfg.model.get("num_queries"),
-            "epochs": int(cfg.trainer.max_epochs), "val_dir": str(local_data_config(path).val_dir)}
+            "epochs": int(cfg.trainer.max_epochs), "val_dir": str(local_data_config(path, cfg).val_dir)}
 
 
 def is_grid(loss: str) -> bool:
@@ -537,13 +553,14 @@ def cmd_report(args: argparse.Namespace) -> int:
     for p in runs:
         model, loss, seed = p.name.split("__")
         ev = evaluate_run(p)
-        _ensure_split(p)  # the reference rows and scene plots read the validation split
+        run_cfg = resolved_config(p)
+        _ensure_split(p, run_cfg)  # the reference rows and scene plots read the validation split
         evals[(model, loss, seed)] = ev
         row = summarise(ev)
         hist = read_history(p / "history.csv")
         row["train_epoch_s"] = epoch_seconds(hist)
         row["seed"] = int(seed[1:])
-        st = run_settings(p)
+        st = run_settings(p, run_cfg)
         refs = reference_rows(st["val_dir"])
         row["gain"] = attainable_gain(row["minFDE6"], refs["constant_velocity"]["minFDE6"], refs["oracle"]["minFDE6"])
         table.setdefault((model, loss), []).append(row)
@@ -787,15 +804,9 @@ def _hypotheses_curves(plt, evals, main_keys, out: Path) -> None:
 def _scene_grid(plt, pair, model: str, path: Path) -> None:
     """Rows: WTA, aWTA; columns: the same validation samples, one per branch (rarest first), drawn from
     each run's `EVAL_FILE` (``shown_*``) on the validation split of the WTA run."""
-    from hydra.utils import instantiate
-
     from unitraj_awta.data.dataset import collate_samples
 
-    data_cfg = local_data_config(run_dir(model, "wta", 0))
-    data_cfg.synthetic = None
-    dm = instantiate(data_cfg)
-    dm.setup("validate")
-    ds = dm.datasets["val"]
+    ds = val_datamodule(run_dir(model, "wta", 0)).datasets["val"]
     n = len(pair[0][1]["shown"])
     fig, axes = plt.subplots(2, n, figsize=(4 * n, 8), squeeze=False)
     for row, (loss, ev) in enumerate(pair):
