@@ -24,6 +24,8 @@ Definitions used in the table:
   attainable gain, (CV - minFDE6) / (CV - oracle).
 - effective hypotheses: exp(entropy) of the histogram of which of the 6 kept modes is closest to the
   ground truth (by FDE) over the validation set; 6 = every mode wins equally often, 1 = one mode wins all.
+- least won: the share of validation samples won by the mode that wins least (1/6 = 0.167 when all win
+  equally; near 0 = a hypothesis WTA left behind, which eff_hyp alone hides).
 - branch covered: some hypothesis ends within 5 m of the true endpoint (looser than MR@2m, which also
   asks for the right speed profile); per-branch MR uses the generator's branch label (0 = straight,
   the likeliest, ... 3 = U-turn, the rarest).
@@ -417,7 +419,7 @@ def summarise(ev: dict) -> dict[str, float]:
     counts = torch.from_numpy(np.bincount(np.asarray(ev["winner"], np.int64), minlength=6))
     row = {"minADE6": ev["minADE"].mean(), "minFDE6": ev["minFDE"].mean(), "MR": ev["miss"].mean(),
            "brier_minFDE6": ev["brier"].mean(), "eff_hyp": effective_hypotheses(counts),
-           "covered": ev["cover"].mean()}
+           "covered": ev["cover"].mean(), "least_won": counts.min() / counts.sum()}
     for b in range(4):
         sel = ev["label"] == b
         row[f"MR_branch{b}"] = ev["miss"][sel].mean() if sel.any() else float("nan")
@@ -565,7 +567,7 @@ def cmd_report(args: argparse.Namespace) -> int:
         row["gain"] = attainable_gain(row["minFDE6"], refs["constant_velocity"]["minFDE6"], refs["oracle"]["minFDE6"])
         table.setdefault((model, loss), []).append(row)
         settings[(model, loss)] = st
-    cols = ["minADE6", "minFDE6", "MR", "brier_minFDE6", "gain", "eff_hyp", "covered",
+    cols = ["minADE6", "minFDE6", "MR", "brier_minFDE6", "gain", "eff_hyp", "least_won", "covered",
             "MR_branch0", "MR_branch1", "MR_branch2", "MR_branch3"]
     main_keys = sorted(k for k in table if not is_grid(k[1]) and not k[0].endswith("_nms"))
     lines = _table(table, cols, main_keys, {k: settings[k]["epochs"] for k in main_keys})
