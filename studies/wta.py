@@ -52,9 +52,10 @@ COVER_RADIUS = 5.0
 LOSS_VARIANTS = {"awta_auto": ("awta", ("loss.T0=auto", "loss.T0_auto_batches=50", "loss.cool_by=0.66",
                                         "loss.T_end=0.1"))}
 #: overrides a model always trains with in the study. Wayformer-tiny: the 10-epoch default's OneCycle peak
-#: (5e-3) holds it at ~10 m for 30 epochs of 426 steps; 1e-3 reaches 4.58 ± 0.48 m (seeds 0-2). MTR-tiny: at
-#: 5e-3 it diverges (16.7 -> 31.1 m over epochs 0-5); at 1e-3 it ends at 3.39 m, MR 0.43 (seed 0, with MTR's
-#: map PointNet; 5.14 m with the narrow one). docs/method.md §7.10.
+#: (5e-3) holds it at ~10 m for 30 epochs of 426 steps; 1e-3 reaches 4.58 ± 0.48 m (seeds 0-2, Xeon;
+#: 4.93 ± 0.90 m on the AMD EPYC). MTR-tiny: at 5e-3 it diverges (16.7 -> 31.1 m over epochs 0-5); at 1e-3
+#: it ends at 3.39 m, MR 0.43 (seed 0, with MTR's map PointNet; 5.14 m with the narrow one). docs/method.md
+#: §7.10.
 _MTR_TINY = ("model.optimizer.lr=1e-3",)  # mtr_tiny_nms shares mtr_tiny's optimiser (conf/model/optim/mtr_tiny)
 MODEL_SETTINGS = {"mlp_reference": ("loss.regression=l2",), "wayformer_tiny": ("model.scheduler.max_lr=1e-3",),
                   "mtr_tiny": _MTR_TINY, "mtr_tiny_nms": _MTR_TINY}
