@@ -8,7 +8,7 @@ Budget (issue 13): 4,000 training / 600 validation scenes (426 optimizer steps o
 seeds 0-2; aWTA with the official schedule (T0 10 m, rho 0.834 per epoch) and the paper's rule (awta_auto:
 T0=auto, cool_by 0.66); 2 runs at a time, one thread each. CPU cost with the synthetic sample of
 2026-12-15 (64 lane segments x 6 points, 2.5 m apart) and MTR-tiny's map PointNet of 2026-12-18, two runs
-at a time: ~50-60 s an epoch for Wayformer-tiny (~0.45 CPU-hour a run), ~120-140 s for MTR-tiny (~1.1),
+at a time: ~50-70 s an epoch for Wayformer-tiny (~0.45-0.57 CPU-hour a run), ~120-140 s for MTR-tiny (~1.1),
 ~20-28 s for mlp_reference (~0.25) on a 2-core AMD EPYC VM (a 2-core Xeon VM took ~45 / ~120 / ~15 s).
 `run` (3 models x 6 losses x 3 seeds) ~32 CPU-hours, the grid (3 T0 x 3 rho x 3 seeds, Wayformer-tiny)
 ~11, the L2 ablation ~3, MTR-tiny 64 queries + NMS ~5: ~50 CPU-hours in all (~25 hours of wall time on
