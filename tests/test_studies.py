@@ -43,9 +43,9 @@ def test_summary_counts_hypotheses_and_branches():
     assert row["MR_branch0"] == 0.5 and row["MR_branch1"] == 1.0 and math.isnan(row["MR_branch2"])
     assert row["n_branch3"] == 1
     assert row["least_won"] == 0.0  # modes 3-5 never win
-    ev["winner"] = np.array([0, 1, 2, 3, 4, 5, 5, 5])
-    assert study_wta.summarise({**ev, **{k: np.ones(8) for k in ("minFDE", "minADE", "miss", "brier", "cover")},
-                                "label": np.zeros(8, int)})["least_won"] == pytest.approx(1 / 8)
+    every_mode_wins = {"winner": np.array([0, 1, 2, 3, 4, 5, 5, 5]), "label": np.zeros(8, int),
+                       **{k: np.ones(8) for k in ("minFDE", "minADE", "miss", "brier", "cover")}}
+    assert study_wta.summarise(every_mode_wins)["least_won"] == pytest.approx(1 / 8)
 
 
 def test_report_fills_only_its_marked_blocks(tmp_path):
