@@ -453,6 +453,14 @@ def run_settings(path: Path, run_cfg=None) -> dict:
             "epochs": int(cfg.trainer.max_epochs), "val_dir": str(local_data_config(path, cfg).val_dir)}
 
 
+def repo_relative(path: str) -> str:
+    """`path` relative to the repository when it lies inside it, so committed reports name no machine's folders."""
+    try:
+        return str(Path(path).resolve().relative_to(ROOT))
+    except ValueError:
+        return path
+
+
 def is_grid(loss: str) -> bool:
     """Sensitivity runs (tagged with their schedule) stay out of the main table."""
     return "_T" in loss
@@ -577,7 +585,8 @@ def cmd_report(args: argparse.Namespace) -> int:
         lines += _reference_lines(reference_rows(val_dir), cols)
     main_refs = reference_rows(val_dirs[0]) if val_dirs else None
     if len(val_dirs) > 1:
-        lines.append(f"(runs on {len(val_dirs)} validation splits; reference rows of each: {', '.join(val_dirs)})")
+        lines.append(f"(runs on {len(val_dirs)} validation splits; reference rows of each: "
+                     f"{', '.join(repo_relative(v) for v in val_dirs)})")
     n_branch = {b: table[main_keys[0]][0][f"n_branch{b}"] for b in range(4)} if main_keys else {}
     lines += ["", "Validation samples per branch (0 straight … 3 U-turn): " +
               ", ".join(f"{b}: {int(n)}" for b, n in n_branch.items())]
@@ -598,7 +607,8 @@ def cmd_report(args: argparse.Namespace) -> int:
     text = "\n".join(lines)
     (out / "table.md").write_text(text + "\n")
     (out / "table.json").write_text(json.dumps(
-        {f"{m}/{lo}": {"settings": settings[(m, lo)], "runs": rows} for (m, lo), rows in table.items()}, indent=2))
+        {f"{m}/{lo}": {"settings": {**settings[(m, lo)], "val_dir": repo_relative(settings[(m, lo)]["val_dir"])},
+                      "runs": rows} for (m, lo), rows in table.items()}, indent=2))
     print(text)
 
     sens = _sensitivity(plt, table, settings, evals, out, main_refs)

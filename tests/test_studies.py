@@ -247,3 +247,9 @@ def test_an_unfinished_run_without_its_checkpoint_starts_again_from_clean_files(
     study_wta.launch("wayformer_tiny", "wta", 0, args)
     assert not (run / "history.csv").exists() and not (run / "metrics.json").exists()
     assert len(json.loads((run / "machine.json").read_text())) == 1  # only this launch
+
+
+def test_committed_reports_name_split_folders_relative_to_the_repository(tmp_path):
+    inside = study_wta.ROOT / "data" / "study" / "split" / "val"
+    assert study_wta.repo_relative(str(inside)) == "data/study/split/val"
+    assert study_wta.repo_relative(str(tmp_path / "val")) == str(tmp_path / "val")  # outside: left as given
