@@ -507,20 +507,28 @@ def _reference_lines(refs: dict[str, dict[str, float]] | None, cols: list[str], 
     return lines
 
 
+def wta_partner(table: dict, model: str, loss: str) -> str:
+    """The WTA run an aWTA run is compared with: the one with its tag when there is one (awta_late_lr ->
+    wta_late_lr: same overrides but the loss), else plain wta (awta_auto, the grid: a schedule of aWTA's own)."""
+    tagged = "wta" + loss[len("awta"):]
+    return tagged if (model, tagged) in table else "wta"
+
+
 def ratio_table(table: dict, keys: list[tuple[str, str]]) -> str:
     """aWTA / WTA per model: the ratio of minFDE6 (and MR) paired by seed, mean ± std over the seeds."""
-    lines = ["| model | aWTA run | seeds paired | minFDE6 aWTA / WTA | MR aWTA / WTA | aWTA better in |",
-             "|---|---|---|---|---|---|"]
+    lines = ["| model | aWTA run | WTA run | seeds paired | minFDE6 aWTA / WTA | MR aWTA / WTA | aWTA better in |",
+             "|---|---|---|---|---|---|---|"]
     for model, loss in keys:
-        if not loss.startswith("awta") or (model, "wta") not in table:
+        partner = wta_partner(table, model, loss)
+        if not loss.startswith("awta") or (model, partner) not in table:
             continue
-        wta = {r["seed"]: r for r in table[(model, "wta")]}
+        wta = {r["seed"]: r for r in table[(model, partner)]}
         pairs = [(r, wta[r["seed"]]) for r in table[(model, loss)] if r["seed"] in wta]
         if not pairs:
             continue
         fde = [a["minFDE6"] / w["minFDE6"] for a, w in pairs]
         mr = [a["MR"] / w["MR"] if w["MR"] > 0 else math.nan for a, w in pairs]
-        lines.append(f"| {model} | {loss} | {len(pairs)} | {_fmt(fde, 3)} | {_fmt(mr, 3)} | "
+        lines.append(f"| {model} | {loss} | {partner} | {len(pairs)} | {_fmt(fde, 3)} | {_fmt(mr, 3)} | "
                      f"{sum(f < 1 for f in fde)} of {len(pairs)} seeds |")
     return "\n".join(lines)
 

@@ -111,10 +111,17 @@ def test_ratio_table_pairs_seeds_and_reference_rows_have_the_gain():
     table = {("m", "wta"): [{"seed": 0, "minFDE6": 10.0, "MR": 0.5}, {"seed": 1, "minFDE6": 8.0, "MR": 0.4}],
              ("m", "awta"): [{"seed": 1, "minFDE6": 4.0, "MR": 0.2}, {"seed": 0, "minFDE6": 12.0, "MR": 0.5},
                              {"seed": 2, "minFDE6": 1.0, "MR": 0.0}]}
-    text = study_wta.ratio_table(table, [("m", "awta"), ("m", "wta")])
-    row = text.splitlines()[-1]
+    table[("m", "wta_late")] = [{"seed": 0, "minFDE6": 6.0, "MR": 0.25}]
+    table[("m", "awta_late")] = [{"seed": 0, "minFDE6": 3.0, "MR": 0.5}]
+    table[("m", "awta_auto")] = [{"seed": 1, "minFDE6": 6.0, "MR": 0.2}]
+    keys = [("m", "awta"), ("m", "awta_auto"), ("m", "awta_late"), ("m", "wta"), ("m", "wta_late")]
+    rows = study_wta.ratio_table(table, keys).splitlines()[2:]
+    assert len(rows) == 3  # one per aWTA run, none for the WTA runs
     # seed 0: 12 / 10, seed 1: 4 / 8 (seed 2 has no WTA run): mean 0.85, std 0.495
-    assert "| m | awta | 2 | 0.850 ± 0.495 |" in row and "1 of 2 seeds" in row
+    assert "| m | awta | wta | 2 | 0.850 ± 0.495 |" in rows[0] and "1 of 2 seeds" in rows[0]
+    assert "| m | awta_auto | wta | 1 | 0.750 |" in rows[1]  # no wta_auto: the plain WTA run
+    # a tagged aWTA run is paired with the WTA run of the same tag (same overrides), not with plain wta
+    assert "| m | awta_late | wta_late | 1 | 0.500 | 2.000 |" in rows[2]
     refs = {"oracle": {"minFDE6": 1.0, "MR": 0.03}, "best_single": {"minFDE6": 13.0, "MR": 0.5},
             "constant_velocity": {"minFDE6": 25.0, "MR": 0.9}}
     lines = study_wta._reference_lines(refs, ["minFDE6", "MR", "gain", "eff_hyp"])
@@ -160,6 +167,26 @@ def test_study_trains_the_tiny_models_at_their_budgets_lr_and_the_overrides_comp
         over = list(study_wta.MODEL_SETTINGS[mtr])  # model_overrides would also make the intention points
         with initialize_config_dir(str(study_wta.ROOT / "conf"), version_base="1.3"):
             assert compose("train", [f"model={mtr}", *over]).model.optimizer.lr == 1e-3
+
+
+def test_the_late_lr_step_moves_mtr_tinys_halvings_after_awtas_split():
+    """The plan's MTR-tiny pair with the late decay: its override composes (Hydra takes the quoted
+    interpolation) and puts the halvings at 70-95 % of the run, after the official schedule's T = 0.4 m."""
+    from hydra import compose, initialize_config_dir
+    from omegaconf import OmegaConf
+
+    from unitraj_awta.config_resolvers import register_resolvers
+
+    step = next(argv for module, argv in plan.PLAN if "--tag" in argv and "_late_lr" in argv)
+    assert step[step.index("--set") + 1] == plan.LATE_LR and {"wta", "awta"} <= set(step)
+    register_resolvers()
+    milestones = {}
+    for over in ([], [plan.LATE_LR]):
+        with initialize_config_dir(str(study_wta.ROOT / "conf"), version_base="1.3"):
+            cfg = compose("train", ["model=mtr_tiny", "trainer.max_epochs=30", *over])
+        milestones[bool(over)] = OmegaConf.to_container(cfg.model.scheduler, resolve=True)["milestones"]
+    assert milestones == {False: [12, 18, 24, 27], True: [21, 24, 27, 28]}
+    assert 10.0 * 0.834 ** 18 < 0.4  # the official aWTA schedule is below 0.4 m before the first late halving
 
 
 def _committed_run(run, loss: str, split: str, minfde, labels):
@@ -210,7 +237,7 @@ def test_report_is_rebuilt_from_the_committed_files_alone(monkeypatch, tmp_path)
     assert "| 3.00 |" in wta_row and "| 0.500 |" in wta_row  # minFDE6 mean of 2 and 4, MR 1 of 2
     assert "| reference | oracle |" in table
     assert "Trained on (runs per CPU model" in table and "not recorded: 2" in table  # no machine.json here
-    assert "| wayformer_tiny | awta | 1 | 0.417 |" in table  # paired ratio 1.25 / 3.0
+    assert "| wayformer_tiny | awta | wta | 1 | 0.417 |" in table  # paired ratio 1.25 / 3.0
     assert (out / "wta_vs_awta_wayformer_tiny.png").is_file() and (out / "effective_hypotheses.png").is_file()
     assert not (out / "wta_vs_awta_mtr_tiny.png").exists()  # the stale figure of a model with no runs is gone
 
