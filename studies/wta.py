@@ -656,6 +656,12 @@ def fill_blocks(path: Path, blocks: dict[str, str]) -> None:
     tmp.replace(path)
 
 
+def grid_seeds(table: dict, keys: list[tuple[str, str]]) -> set[int]:
+    """The seeds every one of `keys` has run: a heatmap cell averaged over seeds its neighbours lack would
+    compare seed spread, not schedules (the grid fills one seed at a time)."""
+    return set.intersection(*({r["seed"] for r in table[k]} for k in keys)) if keys else set()
+
+
 def _sensitivity(plt, table, settings, evals, out: Path, refs: dict | None = None) -> str:
     """aWTA over T0 x rho (exp) and the linear schedule, Gaussian-NLL regression, per model: a table,
     a heatmap of minFDE6, and the phase-transition plot (val minADE6 against the temperature)."""
@@ -692,10 +698,11 @@ def _sensitivity(plt, table, settings, evals, out: Path, refs: dict | None = Non
             mk = [k for k in exp_keys if k[0] == model]
             T0s = sorted({settings[k]["T0"] for k in mk})
             rhos = sorted({settings[k]["rho"] for k in mk})
+            seeds = grid_seeds(table, mk)
             grid = np.full((len(T0s), len(rhos)), np.nan)
             for k in mk:
                 grid[T0s.index(settings[k]["T0"]), rhos.index(settings[k]["rho"])] = \
-                    np.mean([r["minFDE6"] for r in table[k]])
+                    np.mean([r["minFDE6"] for r in table[k] if r["seed"] in seeds])
             im = ax.imshow(grid, cmap="viridis_r", aspect="auto")
             for i in range(len(T0s)):
                 for j in range(len(rhos)):
@@ -705,9 +712,9 @@ def _sensitivity(plt, table, settings, evals, out: Path, refs: dict | None = Non
             ax.set_yticks(range(len(T0s)), [f"{t:g}" for t in T0s])
             ax.set_xlabel("rho (per epoch)")
             ax.set_ylabel("T0 (metres of ADE)")
-            ref = table.get((model, "wta"))
-            ax.set_title(f"{model}: aWTA val minFDE6 (m)" +
-                         (f"; WTA {np.mean([r['minFDE6'] for r in ref]):.1f}" if ref else ""), fontsize=10)
+            ref = [r["minFDE6"] for r in table.get((model, "wta"), []) if r["seed"] in seeds]
+            ax.set_title(f"{model}: aWTA val minFDE6 (m), seed{'s' * (len(seeds) > 1)} {', '.join(map(str, sorted(seeds)))}" +
+                         (f"; WTA {np.mean(ref):.2f}" if len(ref) == len(seeds) else ""), fontsize=10)
             fig.colorbar(im, ax=ax)
         fig.tight_layout()
         fig.savefig(out / "sensitivity.png", dpi=110)

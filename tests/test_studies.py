@@ -129,6 +129,14 @@ def test_ratio_table_pairs_seeds_and_reference_rows_have_the_gain():
     assert lines[0].endswith("| 1.00 | 0.030 | 1.00 | - |") and lines[2].endswith("| 0.00 | - |")
 
 
+def test_the_grid_heatmap_averages_only_the_seeds_every_cell_has():
+    table = {("m", "awta"): [{"seed": 0}, {"seed": 1}, {"seed": 2}],
+             ("m", "awta_T2_rho0.7"): [{"seed": 0}], ("m", "awta_T2_rho0.9"): [{"seed": 2}, {"seed": 0}]}
+    assert study_wta.grid_seeds(table, list(table)) == {0}
+    assert study_wta.grid_seeds(table, [("m", "awta"), ("m", "awta_T2_rho0.9")]) == {0, 2}
+    assert study_wta.grid_seeds(table, []) == set()
+
+
 def test_plan_steps_parse_and_end_with_the_report(capsys):
     """The run list prints each step as its command line and ends with the report."""
     assert plan.main(["--dry-run"]) == 0
