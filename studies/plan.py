@@ -12,8 +12,9 @@ at a time: ~50-70 s an epoch for Wayformer-tiny (~0.45-0.57 CPU-hour a run), ~12
 ~20-28 s for mlp_reference (~0.25) on a 2-core AMD EPYC VM (a 2-core Xeon VM took ~45 / ~120 / ~15 s).
 `run` (3 models x 6 losses x 3 seeds) ~32 CPU-hours, the grid (3 T0 x 3 rho x 3 seeds, Wayformer-tiny)
 ~11, MTR-tiny with its lr decay after aWTA's split (WTA + aWTA x 3 seeds) ~6, the L2 ablation ~3, MTR-tiny
-64 queries + NMS ~5: ~56 CPU-hours in all (~28 hours of wall time on 2 cores). A run must finish on the machine it started on: checkpoints are not committed, so a run killed
-at the end of a sitting starts again in the next one.
+64 queries + NMS ~5: ~56 CPU-hours in all (~28 hours of wall time on 2 cores). A run must finish on the
+machine it started on: checkpoints are not committed, so a run killed at the end of a sitting starts again
+in the next one.
 """
 
 from __future__ import annotations

@@ -519,8 +519,10 @@ def ratio_table(table: dict, keys: list[tuple[str, str]]) -> str:
     lines = ["| model | aWTA run | WTA run | seeds paired | minFDE6 aWTA / WTA | MR aWTA / WTA | aWTA better in |",
              "|---|---|---|---|---|---|---|"]
     for model, loss in keys:
+        if not loss.startswith("awta"):
+            continue
         partner = wta_partner(table, model, loss)
-        if not loss.startswith("awta") or (model, partner) not in table:
+        if (model, partner) not in table:
             continue
         wta = {r["seed"]: r for r in table[(model, partner)]}
         pairs = [(r, wta[r["seed"]]) for r in table[(model, loss)] if r["seed"] in wta]
@@ -713,7 +715,8 @@ def _sensitivity(plt, table, settings, evals, out: Path, refs: dict | None = Non
             ax.set_xlabel("rho (per epoch)")
             ax.set_ylabel("T0 (metres of ADE)")
             ref = [r["minFDE6"] for r in table.get((model, "wta"), []) if r["seed"] in seeds]
-            ax.set_title(f"{model}: aWTA val minFDE6 (m), seed{'s' * (len(seeds) > 1)} {', '.join(map(str, sorted(seeds)))}" +
+            seed_list = f"seed{'s' * (len(seeds) > 1)} {', '.join(map(str, sorted(seeds)))}"
+            ax.set_title(f"{model}: aWTA val minFDE6 (m), {seed_list}" +
                          (f"; WTA {np.mean(ref):.2f}" if len(ref) == len(seeds) else ""), fontsize=10)
             fig.colorbar(im, ax=ax)
         fig.tight_layout()

@@ -191,10 +191,13 @@ def test_the_late_lr_step_moves_mtr_tinys_halvings_after_awtas_split():
     milestones = {}
     for over in ([], [plan.LATE_LR]):
         with initialize_config_dir(str(study_wta.ROOT / "conf"), version_base="1.3"):
-            cfg = compose("train", ["model=mtr_tiny", "trainer.max_epochs=30", *over])
+            cfg = compose("train", ["model=mtr_tiny", "loss=awta", "trainer.max_epochs=30", *over])
         milestones[bool(over)] = OmegaConf.to_container(cfg.model.scheduler, resolve=True)["milestones"]
     assert milestones == {False: [12, 18, 24, 27], True: [21, 24, 27, 28]}
-    assert 10.0 * 0.834 ** 18 < 0.4  # the official aWTA schedule is below 0.4 m before the first late halving
+    # the official aWTA schedule (conf/loss/awta.yaml) is below 0.4 m, where MTR-tiny's split ended, by
+    # epoch 18, before the first late halving; the default decay halves at epoch 12, inside the split
+    assert cfg.loss.T0 * cfg.loss.rho ** 18 < 0.4 < cfg.loss.T0 * cfg.loss.rho ** milestones[False][0]
+    assert 18 < milestones[True][0]
 
 
 def _committed_run(run, loss: str, split: str, minfde, labels):
