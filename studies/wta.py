@@ -514,6 +514,14 @@ def wta_partner(table: dict, model: str, loss: str) -> str:
     return tagged if (model, tagged) in table else "wta"
 
 
+def wta_pairs(table: dict, model: str, loss: str) -> tuple[str, list[tuple[dict, dict]]]:
+    """The WTA partner of an aWTA run (`wta_partner`) and its (aWTA row, WTA row) pairs of the same seed;
+    no pairs where the partner has none of the run's seeds."""
+    partner = wta_partner(table, model, loss)
+    wta = {r["seed"]: r for r in table.get((model, partner), [])}
+    return partner, [(r, wta[r["seed"]]) for r in table[(model, loss)] if r["seed"] in wta]
+
+
 def ratio_table(table: dict, keys: list[tuple[str, str]]) -> str:
     """aWTA / WTA per model: the ratio of minFDE6 (and MR) paired by seed, mean ± std over the seeds."""
     lines = ["| model | aWTA run | WTA run | seeds paired | minFDE6 aWTA / WTA | MR aWTA / WTA | aWTA better in |",
@@ -521,11 +529,7 @@ def ratio_table(table: dict, keys: list[tuple[str, str]]) -> str:
     for model, loss in keys:
         if not loss.startswith("awta"):
             continue
-        partner = wta_partner(table, model, loss)
-        if (model, partner) not in table:
-            continue
-        wta = {r["seed"]: r for r in table[(model, partner)]}
-        pairs = [(r, wta[r["seed"]]) for r in table[(model, loss)] if r["seed"] in wta]
+        partner, pairs = wta_pairs(table, model, loss)
         if not pairs:
             continue
         fde = [a["minFDE6"] / w["minFDE6"] for a, w in pairs]
@@ -664,29 +668,39 @@ def grid_seeds(table: dict, keys: list[tuple[str, str]]) -> set[int]:
     return set.intersection(*({r["seed"] for r in table[k]} for k in keys)) if keys else set()
 
 
+def sensitivity_rows(table: dict, settings: dict, keys: list[tuple[str, str]]) -> list[str]:
+    """The sensitivity table: one row per aWTA schedule in `keys`, with the WTA run on the same seeds
+    beside it and the aWTA / WTA ratio of minFDE6 paired by seed (the grid fills one seed at a time, so a
+    mean over all of WTA's seeds would set one seed against three), then each model's WTA run."""
+    lines = ["| model | run | schedule | T0 (m of ADE) | rho | epochs | T at the last epoch (m) | seeds | minFDE6 | MR | "
+             "eff_hyp | WTA minFDE6, same seeds | minFDE6 aWTA / WTA |", "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    for k in keys:
+        st, rows = settings[k], table[k]
+        e = st["epochs"] - 1
+        T_end = st["T0"] * st["rho"] ** e if st["schedule"] == "exp" else max(st["T0"] * (1 - e / st["epochs"]), 0.0)
+        _, pairs = wta_pairs(table, *k)
+        paired = (f"{_fmt([w['minFDE6'] for _, w in pairs])} | {_fmt([a['minFDE6'] / w['minFDE6'] for a, w in pairs], 3)}"
+                  if pairs else "- | -")
+        lines.append(f"| {k[0]} | {k[1]} | {st['schedule']} | {st['T0']:g} | {st['rho'] if st['schedule'] == 'exp' else '-'} | "
+                     f"{st['epochs']} | {T_end:.3g} | {len(rows)} | {_fmt([r['minFDE6'] for r in rows])} | "
+                     f"{_fmt([r['MR'] for r in rows], 3)} | {_fmt([r['eff_hyp'] for r in rows])} | {paired} |")
+    for model in sorted({m for m, _ in keys}):
+        if (model, "wta") in table:
+            rows = table[(model, "wta")]
+            lines.append(f"| {model} | wta | WTA (reference) | - | - | {settings[(model, 'wta')]['epochs']} | 0 | "
+                         f"{len(rows)} | {_fmt([r['minFDE6'] for r in rows])} | {_fmt([r['MR'] for r in rows], 3)} | "
+                         f"{_fmt([r['eff_hyp'] for r in rows])} | - | - |")
+    return lines
+
+
 def _sensitivity(plt, table, settings, evals, out: Path, refs: dict | None = None) -> str:
     """aWTA over T0 x rho (exp) and the linear schedule, Gaussian-NLL regression, per model: a table,
     a heatmap of minFDE6, and the phase-transition plot (val minADE6 against the temperature)."""
     keys = sorted((k for k, st in settings.items()
                    if st["method"] == "awta" and st["regression"] == "nll" and not st["measured"]),
                   key=lambda k: (k[0], settings[k]["schedule"], settings[k]["T0"], settings[k]["rho"]))
-    lines = ["| model | run | schedule | T0 (m of ADE) | rho | epochs | T at the last epoch (m) | seeds | minFDE6 | MR | "
-             "eff_hyp |", "|---|---|---|---|---|---|---|---|---|---|---|"]
-    for k in keys:
-        st, rows = settings[k], table[k]
-        e = st["epochs"] - 1
-        T_end = st["T0"] * st["rho"] ** e if st["schedule"] == "exp" else max(st["T0"] * (1 - e / st["epochs"]), 0.0)
-        lines.append(f"| {k[0]} | {k[1]} | {st['schedule']} | {st['T0']:g} | {st['rho'] if st['schedule'] == 'exp' else '-'} | "
-                     f"{st['epochs']} | {T_end:.3g} | {len(rows)} | {_fmt([r['minFDE6'] for r in rows])} | "
-                     f"{_fmt([r['MR'] for r in rows], 3)} | {_fmt([r['eff_hyp'] for r in rows])} |")
-    for model in sorted({m for m, _ in keys}):
-        if (model, "wta") in table:
-            lines.append(f"| {model} | wta | WTA (reference) | - | - | {settings[(model, 'wta')]['epochs']} | 0 | "
-                         f"{len(table[(model, 'wta')])} | "
-                         f"{_fmt([r['minFDE6'] for r in table[(model, 'wta')]])} | "
-                         f"{_fmt([r['MR'] for r in table[(model, 'wta')]], 3)} | "
-                         f"{_fmt([r['eff_hyp'] for r in table[(model, 'wta')]])} |")
-    lines += _reference_lines(refs, ["minFDE6", "MR", "eff_hyp"], lead=8)
+    lines = sensitivity_rows(table, settings, keys)
+    lines += _reference_lines(refs, ["minFDE6", "MR", "eff_hyp", "WTA", "ratio"], lead=8)
     text = "\n".join(lines)
     (out / "sensitivity.md").write_text(text + "\n")
 

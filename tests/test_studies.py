@@ -137,6 +137,19 @@ def test_the_grid_heatmap_averages_only_the_seeds_every_cell_has():
     assert study_wta.grid_seeds(table, []) == set()
 
 
+def test_the_sensitivity_table_sets_each_schedule_against_wta_on_its_own_seeds():
+    st = {"schedule": "exp", "T0": 2.0, "rho": 0.7, "epochs": 30}
+    table = {("m", "wta"): [{"seed": s, "minFDE6": f, "MR": 0.5, "eff_hyp": 5.0} for s, f in [(0, 4.0), (1, 6.0), (2, 11.0)]],
+             ("m", "awta_T2_rho0.7"): [{"seed": 1, "minFDE6": 3.0, "MR": 0.4, "eff_hyp": 6.0}],
+             ("n", "awta_T2_rho0.7"): [{"seed": 0, "minFDE6": 3.0, "MR": 0.4, "eff_hyp": 6.0}]}
+    settings = {k: st for k in table}
+    rows = study_wta.sensitivity_rows(table, settings, [("m", "awta_T2_rho0.7"), ("n", "awta_T2_rho0.7")])[2:]
+    # seed 1 only: WTA's 6.0 m of that seed, not its 3-seed mean of 7.0, and the ratio 3 / 6
+    assert rows[0].endswith("| 1 | 3.00 | 0.400 | 6.00 | 6.00 | 0.500 |")
+    assert rows[1].endswith("| - | - |")  # model n has no WTA run to pair with
+    assert rows[2].startswith("| m | wta | WTA (reference) |") and "| 3 | 7.00 ± 3.61 |" in rows[2]
+
+
 def test_plan_steps_parse_and_end_with_the_report(capsys):
     """The run list prints each step as its command line and ends with the report."""
     assert plan.main(["--dry-run"]) == 0
