@@ -11,8 +11,9 @@ T0=auto, cool_by 0.66); 2 runs at a time, one thread each. CPU cost with the syn
 at a time: ~50-70 s an epoch for Wayformer-tiny (~0.45-0.57 CPU-hour a run), ~120-140 s for MTR-tiny (~1.1),
 ~20-28 s for mlp_reference (~0.25) on a 2-core AMD EPYC VM (a 2-core Xeon VM took ~45 / ~120 / ~15 s).
 `run` (3 models x 6 losses x 3 seeds) ~32 CPU-hours, the grid (3 T0 x 3 rho x 3 seeds, Wayformer-tiny)
-~11, MTR-tiny with its lr decay after aWTA's split (WTA + aWTA x 3 seeds) ~6, the L2 ablation ~3, MTR-tiny
-64 queries + NMS ~5: ~56 CPU-hours in all (~28 hours of wall time on 2 cores). A run must finish on the
+~11, MTR-tiny with its lr decay after aWTA's split (WTA + aWTA x 3 seeds) ~6, MTR-tiny aWTA from T0 = 2 m
+(rho 0.834, 3 seeds) ~3, the L2 ablation ~3, MTR-tiny 64 queries + NMS ~5: ~59 CPU-hours in all (~30 hours
+of wall time on 2 cores). A run must finish on the
 machine it started on: checkpoints are not committed, so a run killed at the end of a sitting starts again
 in the next one.
 """
@@ -30,11 +31,14 @@ from studies import free_hypotheses, wta
 #: (docs/method.md §7.10). Quoted: Hydra's override grammar takes the interpolation as a string.
 LATE_LR = "model.scheduler.milestones='${epochs_at:${trainer.max_epochs},[0.7,0.8,0.9,0.95]}'"
 
-#: (module, argv) steps: the table, MTR-tiny with its lr decay after aWTA's split, the L2 ablation, the
-#: T0 x rho grid, MTR with anchors, free hypotheses, report
+#: (module, argv) steps: the table, MTR-tiny with its lr decay after aWTA's split, MTR-tiny aWTA from
+#: T0 = 2 m, the L2 ablation, the T0 x rho grid, MTR with anchors, free hypotheses, report
 PLAN: list[tuple[str, list[str]]] = [
     ("wta", ["run"]),
     ("wta", ["run", "--models", "mtr_tiny", "--losses", "wta", "awta", "--set", LATE_LR, "--tag", "_late_lr"]),
+    # MTR-tiny splits slowly from T0 = 10 m (epochs 6-18): does it split sooner from below the split, as
+    # Wayformer-tiny does (epoch 2-3 from T0 = 2 m against epoch 8)?
+    ("wta", ["grid", "--models", "mtr_tiny", "--T0s", "2", "--rhos", "0.834"]),
     ("wta", ["run", "--models", "wayformer_tiny", "--losses", "wta", "awta", "--set", "loss.regression=l2",
              "--tag", "_l2"]),
     ("wta", ["grid", "--models", "wayformer_tiny"]),
