@@ -693,6 +693,13 @@ def sensitivity_rows(table: dict, settings: dict, keys: list[tuple[str, str]]) -
     return lines
 
 
+def grid_cells(keys: list[tuple[str, str]]) -> list[tuple[str, str]]:
+    """The runs that are cells of the T0 x rho grid: the table's aWTA run (the default schedule's cell) and
+    the grid's tagged runs. An aWTA run with other overrides (`awta_late_lr`) has a cell's T0 and rho but
+    not its training, so it would overwrite that cell."""
+    return [k for k in keys if k[1] == "awta" or is_grid(k[1])]
+
+
 def _sensitivity(plt, table, settings, evals, out: Path, refs: dict | None = None) -> str:
     """aWTA over T0 x rho (exp) and the linear schedule, Gaussian-NLL regression, per model: a table,
     a heatmap of minFDE6, and the phase-transition plot (val minADE6 against the temperature)."""
@@ -705,9 +712,10 @@ def _sensitivity(plt, table, settings, evals, out: Path, refs: dict | None = Non
     (out / "sensitivity.md").write_text(text + "\n")
 
     budget = max(set(st["epochs"] for st in settings.values()), key=[st["epochs"] for st in settings.values()].count)
-    exp_keys = [k for k in keys if settings[k]["schedule"] == "exp" and settings[k]["epochs"] == budget]
-    # a grid needs a few schedules per model; a model with only the table's one aWTA run is left out
-    models = sorted(m for m in {m for m, _ in exp_keys} if sum(k[0] == m for k in exp_keys) >= 3)
+    cells = grid_cells(keys)
+    exp_keys = [k for k in cells if settings[k]["schedule"] == "exp" and settings[k]["epochs"] == budget]
+    # a grid needs a second schedule per model; a model with only the table's one aWTA run is left out
+    models = sorted(m for m in {m for m, _ in exp_keys} if sum(k[0] == m for k in exp_keys) >= 2)
     if models:
         fig, axes = plt.subplots(1, len(models), figsize=(5.5 * len(models), 4.2), squeeze=False)
         for ax, model in zip(axes[0], models):
@@ -741,7 +749,7 @@ def _sensitivity(plt, table, settings, evals, out: Path, refs: dict | None = Non
         # drops at the same T, whatever T0 and rho
         fig, axes = plt.subplots(1, len(models), figsize=(6.5 * len(models), 4.2), squeeze=False)
         for ax, model in zip(axes[0], models):
-            mk = [k for k in keys if k[0] == model]
+            mk = [k for k in cells if k[0] == model]
             colours = plt.get_cmap("tab20")(np.linspace(0, 1, max(len(mk), 1)))
             for colour, k in zip(colours, mk):
                 for hist in _histories(evals, *k)[:1]:

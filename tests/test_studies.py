@@ -135,6 +135,9 @@ def test_the_grid_heatmap_averages_only_the_seeds_every_cell_has():
     assert study_wta.grid_seeds(table, list(table)) == {0}
     assert study_wta.grid_seeds(table, [("m", "awta"), ("m", "awta_T2_rho0.9")]) == {0, 2}
     assert study_wta.grid_seeds(table, []) == set()
+    # a tagged run with other overrides has the default cell's T0 and rho, but it is not that cell
+    keys = [("m", "awta"), ("m", "awta_late_lr"), ("m", "awta_T2_rho0.7"), ("m", "awta_T2_linear"), ("m", "awta_auto")]
+    assert study_wta.grid_cells(keys) == [("m", "awta"), ("m", "awta_T2_rho0.7"), ("m", "awta_T2_linear")]
 
 
 def test_the_sensitivity_table_sets_each_schedule_against_wta_on_its_own_seeds():
