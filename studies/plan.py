@@ -13,9 +13,8 @@ at a time: ~50-70 s an epoch for Wayformer-tiny (~0.45-0.57 CPU-hour a run), ~12
 `run` (3 models x 6 losses x 3 seeds) ~32 CPU-hours, the grid (3 T0 x 3 rho x 3 seeds, Wayformer-tiny)
 ~11, MTR-tiny with its lr decay after aWTA's split (WTA + aWTA x 3 seeds) ~6, MTR-tiny aWTA from T0 = 2 m
 (rho 0.834, 3 seeds) ~3, the L2 ablation ~3, MTR-tiny 64 queries + NMS ~5: ~59 CPU-hours in all (~30 hours
-of wall time on 2 cores). A run must finish on the
-machine it started on: checkpoints are not committed, so a run killed at the end of a sitting starts again
-in the next one.
+of wall time on 2 cores). A run must finish on the machine it started on: checkpoints are not committed, so
+a run killed at the end of a sitting starts again in the next one.
 """
 
 from __future__ import annotations

@@ -16,19 +16,13 @@ from studies import wta
 
 
 def split_metrics(module, loader) -> dict[str, float]:
-    """minFDE6 and MR@2m of `module`'s 6 selected modes over `loader`'s batches."""
+    """minFDE6 and MR@2m of `module`'s 6 selected modes over `loader`'s batches, pooled over samples."""
     import torch
 
-    from unitraj_awta.metrics import forecasting_metrics
-
     fde, miss = [], []
-    with torch.no_grad():
-        for batch in loader:
-            sel = module.model.select_modes(module.model(batch), k=6)
-            m = forecasting_metrics(sel.trajs[..., 0:2].float(), sel.probabilities().float(),
-                                    batch.target[..., 0:2], batch.target_mask)
-            fde.append(m["minFDE"])
-            miss.append(m["miss"].float())
+    for _, _, _, m in wta.predict_batches(module, loader):
+        fde.append(m["minFDE"])
+        miss.append(m["miss"].float())
     return {"minFDE6": float(torch.cat(fde).mean()), "MR": float(torch.cat(miss).mean())}
 
 

@@ -336,6 +336,21 @@ def read_eval(path: Path) -> dict | None:
     return ev if all(k in ev for k, _ in PER_SAMPLE) and "shown_trajs" in ev else None
 
 
+def predict_batches(module, loader):
+    """Per batch of `loader`: (batch, trajs [B, 6, T, 2], probs [B, 6], per-sample `forecasting_metrics`) of
+    `module`'s 6 selected modes, without gradients."""
+    import torch
+
+    from unitraj_awta.metrics import forecasting_metrics
+
+    for batch in loader:
+        with torch.no_grad():
+            sel = module.model.select_modes(module.model(batch), k=6)
+            trajs, probs = sel.trajs[..., 0:2].float(), sel.probabilities().float()
+            m = forecasting_metrics(trajs, probs, batch.target[..., 0:2], batch.target_mask)
+        yield batch, trajs, probs, m
+
+
 def evaluate_run(path: Path) -> dict:
     """Per-sample validation results of a run's last checkpoint, written to `EVAL_FILE`.
 
@@ -350,7 +365,6 @@ def evaluate_run(path: Path) -> dict:
         raise FileNotFoundError(f"{path}: neither a current {EVAL_FILE} nor checkpoints/last.ckpt to evaluate")
     import torch
 
-    from unitraj_awta.metrics import forecasting_metrics
     from unitraj_awta.module import load_module
 
     torch.set_num_threads(1)
@@ -358,25 +372,21 @@ def evaluate_run(path: Path) -> dict:
     dm = val_datamodule(path, val_batch_size=64)
     parts: dict[str, list] = {k: [] for k, _ in PER_SAMPLE}
     trajs_all, probs_all = [], []
-    with torch.no_grad():
-        for batch in dm.val_dataloader():
-            sel = module.model.select_modes(module.model(batch), k=6)
-            trajs, probs = sel.trajs[..., 0:2].float(), sel.probabilities().float()
-            m = forecasting_metrics(trajs, probs, batch.target[..., 0:2], batch.target_mask)
-            idx = batch.target_final_idx
-            end = batch.target[torch.arange(batch.batch_size), idx, 0:2]
-            fde = torch.linalg.norm(trajs[torch.arange(batch.batch_size), :, idx] - end[:, None], dim=-1)
-            parts["minFDE"].append(m["minFDE"])
-            parts["minADE"].append(m["minADE"])
-            parts["miss"].append(m["miss"].float())
-            parts["brier"].append(m["brier_minFDE"])
-            parts["winner"].append(fde.argmin(-1))
-            parts["cover"].append((fde.min(-1).values < COVER_RADIUS).float())
-            parts["label"].append(batch.mode_label)
-            parts["index"].append(batch.sample_index)
-            parts["cv_fde"].append(batch.kalman_difficulty)  # a constant-velocity forecast's FDE
-            trajs_all.append(trajs)
-            probs_all.append(probs)
+    for batch, trajs, probs, m in predict_batches(module, dm.val_dataloader()):
+        idx = batch.target_final_idx
+        end = batch.target[torch.arange(batch.batch_size), idx, 0:2]
+        fde = torch.linalg.norm(trajs[torch.arange(batch.batch_size), :, idx] - end[:, None], dim=-1)
+        parts["minFDE"].append(m["minFDE"])
+        parts["minADE"].append(m["minADE"])
+        parts["miss"].append(m["miss"].float())
+        parts["brier"].append(m["brier_minFDE"])
+        parts["winner"].append(fde.argmin(-1))
+        parts["cover"].append((fde.min(-1).values < COVER_RADIUS).float())
+        parts["label"].append(batch.mode_label)
+        parts["index"].append(batch.sample_index)
+        parts["cv_fde"].append(batch.kalman_difficulty)  # a constant-velocity forecast's FDE
+        trajs_all.append(trajs)
+        probs_all.append(probs)
     out = {k: torch.cat(parts[k]).numpy().astype(dtype) for k, dtype in PER_SAMPLE}
     shown = np.array([int(np.flatnonzero(out["label"] == b)[0]) for b in SHOWN_BRANCHES
                       if (out["label"] == b).any()], dtype=np.int32)
