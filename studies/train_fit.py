@@ -46,7 +46,7 @@ def main(argv: list[str] | None = None) -> int:
             return 1
         module = load_module(ckpt).eval()
         dm = wta.val_datamodule(path, val_batch_size=64)
-        train = dm._dataset("train")
+        train = dm.dataset("train")
         n = min(args.samples, len(train))
         fit = split_metrics(module, DataLoader(Subset(train, range(n)), batch_size=64, shuffle=False, **dm.loader_kw))
         val = wta.summarise(wta.evaluate_run(path))

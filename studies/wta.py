@@ -869,7 +869,7 @@ def _scene_grid(plt, pair, model: str, path: Path) -> None:
     each run's `EVAL_FILE` (``shown_*``) on the validation split of the WTA run."""
     from unitraj_awta.data.dataset import collate_samples
 
-    ds = val_datamodule(run_dir(model, "wta", 0)).datasets["val"]
+    ds = val_datamodule(run_dir(model, "wta", 0)).dataset("val")
     n = len(pair[0][1]["shown"])
     fig, axes = plt.subplots(2, n, figsize=(4 * n, 8), squeeze=False)
     for row, (loss, ev) in enumerate(pair):

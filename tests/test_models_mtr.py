@@ -242,3 +242,21 @@ def test_mtr_norms_are_batch_as_mtr_or_layer_on_request():
     assert RowBatchNorm not in kinds(layer)
     # the attention layers keep their LayerNorms either way
     assert torch.nn.LayerNorm in kinds(mtr.decoder.agent_layers)
+
+
+@pytest.mark.parametrize("detach", [False, True])
+def test_query_centre_passes_gradient_to_the_previous_endpoint_unless_detached(detach):
+    """MTR feeds each layer's predicted endpoint, undetached, into the next layer's query centre: the
+    next layer's loss then trains the previous layer's head through that one step. `detach_query_center`
+    cuts exactly that path (the map collection's waypoints are index-based and carry none either way)."""
+    torch.manual_seed(0)
+    model = build("mtr_tiny", seed=0, detach_query_center=detach).train()
+    pred = model(random_batch(4, num_agents=5, num_polylines=16, num_points=20, seed=4))
+    head0 = list(model.decoder.reg_heads[0].parameters())
+    grads = torch.autograd.grad(pred.layer_trajs[1][..., 0:2].square().sum(), head0, allow_unused=True,
+                                retain_graph=True)
+    reached = any(g is not None and g.abs().sum() > 0 for g in grads)
+    assert reached is not detach
+    # layer 0's own output still trains its head
+    own = torch.autograd.grad(pred.layer_trajs[0][..., 0:2].square().sum(), head0, allow_unused=True)
+    assert all(g is not None and g.abs().sum() > 0 for g in own[-2:])

@@ -36,3 +36,4 @@ traj_scale: 1.0           # metres per unit of the regression heads' output (1 =
 query_init: zeros         # zeros (MTR) | random (learned initial query content)
 polyline_norm: batch      # PointNet per-point norm: batch (MTR) | layer
 mlp_norm: batch           # decoder MLPs' norm: batch (MTR; amplifies what differs between queries) | layer
+detach_query_center: false  # true: a layer's endpoint gets no gradient from the next layer's query centre (method.md §7.10)

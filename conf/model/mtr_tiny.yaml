@@ -35,3 +35,4 @@ traj_scale: 10.0          # metres per unit of the heads' output: a 10-epoch CPU
 query_init: zeros         # zeros (MTR) | random (learned initial query content)
 polyline_norm: batch      # PointNet per-point norm: batch (MTR) | layer
 mlp_norm: batch           # decoder MLPs' norm: batch (MTR; amplifies what differs between queries) | layer
+detach_query_center: false  # true: a layer's endpoint gets no gradient from the next layer's query centre (method.md §7.10)

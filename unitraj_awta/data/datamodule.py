@@ -71,7 +71,9 @@ class ForecastDataModule(L.LightningDataModule):
         if self.prepare is not None:
             self.prepare()
 
-    def _dataset(self, split: str) -> SampleDataset:
+    def dataset(self, split: str) -> SampleDataset:
+        """The split's ("train", "val" or "test") dataset, opened once; for in-order passes over the training
+        split (e.g. studies.train_fit), which `train_dataloader` shuffles."""
         if split not in self.datasets:
             cache_dir = self.dirs[split]
             if not cache_dir:
@@ -84,22 +86,22 @@ class ForecastDataModule(L.LightningDataModule):
 
     def setup(self, stage: str | None = None) -> None:
         if stage in (None, "fit"):
-            self._dataset("train")
-            self._dataset("val")
+            self.dataset("train")
+            self.dataset("val")
         if stage == "validate":
-            self._dataset("val")
+            self.dataset("val")
         if stage in ("test", "predict"):
-            self._dataset("test" if self.dirs["test"] else "val")
+            self.dataset("test" if self.dirs["test"] else "val")
 
     def train_dataloader(self) -> DataLoader:
-        return DataLoader(self._dataset("train"), batch_size=self.batch_size, shuffle=self.shuffle,
+        return DataLoader(self.dataset("train"), batch_size=self.batch_size, shuffle=self.shuffle,
                           drop_last=self.drop_last, **self.loader_kw)
 
     def val_dataloader(self) -> DataLoader:
-        return DataLoader(self._dataset("val"), batch_size=self.val_batch_size, shuffle=False, **self.loader_kw)
+        return DataLoader(self.dataset("val"), batch_size=self.val_batch_size, shuffle=False, **self.loader_kw)
 
     def test_dataloader(self) -> DataLoader:
         split = "test" if self.dirs["test"] else "val"
-        return DataLoader(self._dataset(split), batch_size=self.val_batch_size, shuffle=False, **self.loader_kw)
+        return DataLoader(self.dataset(split), batch_size=self.val_batch_size, shuffle=False, **self.loader_kw)
 
     predict_dataloader = test_dataloader

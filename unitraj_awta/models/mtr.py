@@ -51,6 +51,8 @@ class MTR(nn.Module):
         query_init: 'zeros' (MTR) or 'random' (learned initial query content; see `MTRDecoder`).
         polyline_norm: per-point norm of the PointNets, "batch" (MTR) or "layer".
         mlp_norm: norm of the decoder's MLPs, "batch" (MTR) or "layer" (see `MTRDecoder`).
+        detach_query_center: stop the gradient through each layer's predicted endpoint into the next
+            layer's query centre (False = MTR; see `MTRDecoder`).
     """
 
     intention_points: Tensor  # [len(ObjectType), K, 2] buffer
@@ -65,7 +67,7 @@ class MTR(nn.Module):
                  map_center_offset: Sequence[float] = (30.0, 0.0), dropout: float = 0.1,
                  nms: bool = False, nms_threshold: float = 2.5, renormalize: bool = True,
                  traj_scale: float = 1.0, query_init: str = "zeros", polyline_norm: str = "batch",
-                 mlp_norm: str = "batch"):
+                 mlp_norm: str = "batch", detach_query_center: bool = False):
         super().__init__()
         self.agent_feat_dim, self.past_len, self.future_len = agent_feat_dim, past_len, future_len
         self.nms, self.nms_threshold, self.renormalize = nms, nms_threshold, renormalize
@@ -78,7 +80,8 @@ class MTR(nn.Module):
         self.decoder = MTRDecoder(d_encoder, future_len, d_decoder, d_map_decoder, decoder_layers,
                                   decoder_heads, dropout, num_base_polylines, num_waypoint_polylines,
                                   cast("tuple[float, float]", tuple(float(v) for v in map_center_offset)), traj_scale,
-                                  int(self.intention_points.shape[1]), query_init, mlp_norm)
+                                  int(self.intention_points.shape[1]), query_init, mlp_norm,
+                                  detach_query_center)
 
     @property
     def num_queries(self) -> int:

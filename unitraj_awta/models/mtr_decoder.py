@@ -149,6 +149,10 @@ class MTRDecoder(nn.Module):
         mlp_norm: norm of the query, fusion, head and dense-future MLPs: "batch" (MTR's BatchNorm over the
             B * K query rows) or "layer". Batch norm also amplifies what varies little across the batch
             but differs between the queries of a sample; LayerNorm does not.
+        detach_query_center: False (MTR's code): the next layer's query centre, a layer's predicted
+            endpoint, passes gradient back through its sine embedding, so the later layers' losses also
+            train that one step as an attention feature (docs/method.md §7.10). True stops that gradient:
+            the endpoint is then trained by its own layer's loss only, like the other 59 steps.
     """
 
     map_center_offset: Tensor  # [2] buffer, metres
@@ -158,9 +162,10 @@ class MTRDecoder(nn.Module):
                  num_heads: int = 8, dropout: float = 0.1, num_base_polylines: int = 256,
                  num_waypoint_polylines: int = 128, map_center_offset: tuple[float, float] = (30.0, 0.0),
                  traj_scale: float = 1.0, num_queries: int = 6, query_init: str = "zeros",
-                 mlp_norm: str = "batch"):
+                 mlp_norm: str = "batch", detach_query_center: bool = False):
         super().__init__()
         self.dim, self.map_dim, self.future_len = dim, map_dim, future_len
+        self.detach_query_center = bool(detach_query_center)
         if query_init not in ("zeros", "random"):
             raise ValueError(f"query_init must be 'zeros' (MTR) or 'random', got {query_init!r}")
         # MTR starts every query's content at zero: the queries then differ only through their
@@ -241,4 +246,6 @@ class MTRDecoder(nn.Module):
             layer_logits.append(logits)
             waypoints = trajs[..., 0:2].detach()
             query_center = trajs[:, :, -1, 0:2]
+            if self.detach_query_center:
+                query_center = query_center.detach()
         return {"layer_trajs": layer_trajs, "layer_logits": layer_logits, "dense_future": dense}
