@@ -37,6 +37,7 @@ import argparse
 import json
 import math
 import os
+import re
 import subprocess
 import sys
 from concurrent.futures import ThreadPoolExecutor
@@ -472,8 +473,9 @@ def repo_relative(path: str) -> str:
 
 
 def is_grid(loss: str) -> bool:
-    """Sensitivity runs (tagged with their schedule) stay out of the main table."""
-    return "_T" in loss
+    """Sensitivity runs (tagged with their schedule by `grid_tag`, nothing else) stay out of the main table.
+    Another tag that starts with a T0 (awta_T2_detach_qc: a model option) is not a cell of the grid."""
+    return re.fullmatch(r"awta_T[^_]+_(rho[^_]+|linear)", loss) is not None
 
 
 def _table(table: dict, cols: list[str], keys: list[tuple[str, str]], epochs: dict) -> list[str]:

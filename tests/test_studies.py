@@ -28,6 +28,8 @@ def test_grid_runs_every_schedule_once(monkeypatch):
     assert seen[2][3] == ("loss.T0=2.0", "loss.schedule=linear", "loss.linear_end=10")
     assert seen[0][3] == ("loss.T0=2.0", "loss.rho=0.5", "loss.schedule=exp")
     assert [study_wta.is_grid(f"awta{t}") for t in tags] == [True, True, True, True, False, True]
+    # other tags are not cells, even one that names a T0 (a model option run from T0 = 2 m)
+    assert not any(study_wta.is_grid(t) for t in ("awta_late_lr", "awta_T2_detach_qc", "awta_auto", "wta_T2_rho0.7"))
 
 
 def test_summary_counts_hypotheses_and_branches():
