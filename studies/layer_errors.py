@@ -12,7 +12,6 @@ next layer's loss has trained it as that layer's query centre (`MTRDecoder`'s ``
 
 from __future__ import annotations
 
-import argparse
 import sys
 
 import torch
@@ -51,41 +50,29 @@ def endpoint_errors(layer_trajs: list[Tensor], target: Tensor, mask: Tensor) -> 
     return out
 
 
+def layer_rows(name: str, path, module, samples: int) -> list[str]:
+    """One table line per decoder layer of a run, over its first `samples` validation samples."""
+    parts: list[list[dict[str, Tensor]]] = []
+    for batch in wta.val_datamodule(path, val_batch_size=64).val_dataloader():
+        if sum(p[0]["minFDE"].shape[0] for p in parts) >= samples:
+            break
+        with torch.no_grad():
+            pred = module.model(batch)
+        if pred.layer_trajs is None:
+            raise ValueError(f"{path}: the model has one decoder layer; nothing to compare")
+        parts.append(endpoint_errors([t.float() for t in pred.layer_trajs], batch.target.float(), batch.target_mask))
+    lines = []
+    for i in range(len(parts[0])):
+        col = {k: torch.cat([p[i][k] for p in parts])[:samples] for k in ("minFDE", "prev", "last")}
+        lines.append(f"| {name} | {i} | {float(col['minFDE'].mean()):.2f} | {float(col['prev'].nanmean()):.2f} | "
+                     f"{float(col['last'].nanmean()):.2f} |")
+    return lines
+
+
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("runs", nargs="+", help="run folder names under studies/results/wta")
-    ap.add_argument("--samples", type=int, default=1024, help="validation samples, the first in cache order")
-    args = ap.parse_args(argv)
-    from unitraj_awta.module import load_module
-
-    torch.set_num_threads(1)
-    print("| run | layer | minFDE6 | winner's error at step T-1 | at step T |\n|---|---|---|---|---|")
-    for name in args.runs:
-        path = wta.RESULTS / name
-        ckpt = path / "checkpoints" / "last.ckpt"
-        if not ckpt.is_file():
-            print(f"{path}: no checkpoints/last.ckpt on this machine (checkpoints are not committed)", file=sys.stderr)
-            return 1
-        module = load_module(ckpt).eval()
-        parts: list[list[dict[str, Tensor]]] = []
-        seen = 0
-        for batch in wta.val_datamodule(path, val_batch_size=64).val_dataloader():
-            if seen >= args.samples:
-                break
-            with torch.no_grad():
-                pred = module.model(batch)
-            if pred.layer_trajs is None:
-                print(f"{path}: the model has one decoder layer; nothing to compare", file=sys.stderr)
-                return 1
-            parts.append(endpoint_errors([t.float() for t in pred.layer_trajs], batch.target.float(),
-                                         batch.target_mask))
-            seen += batch.target.shape[0]
-        for i in range(len(parts[0])):
-            col = {k: torch.cat([p[i][k] for p in parts])[:args.samples] for k in ("minFDE", "prev", "last")}
-            print(f"| {name} | {i} | {float(col['minFDE'].mean()):.2f} | {float(col['prev'].nanmean()):.2f} | "
-                  f"{float(col['last'].nanmean()):.2f} |", flush=True)
-    return 0
-
+    return wta.probe_runs(__doc__ or "", "validation samples, the first in cache order",
+                          "| run | layer | minFDE6 | winner's error at step T-1 | at step T |\n|---|---|---|---|---|",
+                          layer_rows, argv)
 
 if __name__ == "__main__":
     sys.exit(main())

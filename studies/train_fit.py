@@ -9,7 +9,6 @@ ones); train close to val means the run underfits.
 
 from __future__ import annotations
 
-import argparse
 import sys
 
 from studies import wta
@@ -26,33 +25,21 @@ def split_metrics(module, loader) -> dict[str, float]:
     return {"minFDE6": float(torch.cat(fde).mean()), "MR": float(torch.cat(miss).mean())}
 
 
-def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("runs", nargs="+", help="run folder names under studies/results/wta")
-    ap.add_argument("--samples", type=int, default=1024, help="training samples, the first in cache order")
-    args = ap.parse_args(argv)
-    import torch
+def fit_rows(name: str, path, module, samples: int) -> list[str]:
+    """The table line of one run: its first `samples` training samples beside its validation split."""
     from torch.utils.data import DataLoader, Subset
 
-    from unitraj_awta.module import load_module
+    dm = wta.val_datamodule(path, val_batch_size=64)
+    train = dm.dataset("train")
+    loader = DataLoader(Subset(train, range(min(samples, len(train)))), batch_size=64, shuffle=False, **dm.loader_kw)
+    fit = split_metrics(module, loader)
+    val = wta.summarise(wta.evaluate_run(path))
+    return [f"| {name} | {fit['minFDE6']:.2f} | {fit['MR']:.3f} | {val['minFDE6']:.2f} | {val['MR']:.3f} |"]
 
-    torch.set_num_threads(1)
-    print("| run | train minFDE6 | train MR | val minFDE6 | val MR |\n|---|---|---|---|---|")
-    for name in args.runs:
-        path = wta.RESULTS / name
-        ckpt = path / "checkpoints" / "last.ckpt"
-        if not ckpt.is_file():
-            print(f"{path}: no checkpoints/last.ckpt on this machine (checkpoints are not committed)", file=sys.stderr)
-            return 1
-        module = load_module(ckpt).eval()
-        dm = wta.val_datamodule(path, val_batch_size=64)
-        train = dm.dataset("train")
-        n = min(args.samples, len(train))
-        fit = split_metrics(module, DataLoader(Subset(train, range(n)), batch_size=64, shuffle=False, **dm.loader_kw))
-        val = wta.summarise(wta.evaluate_run(path))
-        print(f"| {name} | {fit['minFDE6']:.2f} | {fit['MR']:.3f} | {val['minFDE6']:.2f} | {val['MR']:.3f} |", flush=True)
-    return 0
 
+def main(argv: list[str] | None = None) -> int:
+    return wta.probe_runs(__doc__ or "", "training samples, the first in cache order",
+                          "| run | train minFDE6 | train MR | val minFDE6 | val MR |\n|---|---|---|---|---|", fit_rows, argv)
 
 if __name__ == "__main__":
     sys.exit(main())

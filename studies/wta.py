@@ -326,6 +326,36 @@ def _atomic_savez(path: Path, **arrays) -> None:
     tmp.replace(path)
 
 
+def probe_runs(doc: str, samples_help: str, header: str, rows, argv: list[str] | None) -> int:
+    """The command line of a probe of finished runs' local ``checkpoints/last.ckpt`` (`train_fit`,
+    `layer_errors`): prints the markdown `header`, then the lines of ``rows(name, path, module, samples)``
+    for each run folder named in `argv`; 1, with the reason, when a run lacks its checkpoint (checkpoints
+    are not committed) or `rows` refuses it (ValueError)."""
+    ap = argparse.ArgumentParser(description=doc, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("runs", nargs="+", help="run folder names under studies/results/wta")
+    ap.add_argument("--samples", type=int, default=1024, help=samples_help)
+    args = ap.parse_args(argv)
+    import torch
+
+    from unitraj_awta.module import load_module
+
+    torch.set_num_threads(1)
+    print(header)
+    for name in args.runs:
+        path = RESULTS / name
+        ckpt = path / "checkpoints" / "last.ckpt"
+        try:
+            if not ckpt.is_file():
+                raise FileNotFoundError(f"{path}: no checkpoints/last.ckpt on this machine (checkpoints are not "
+                                        "committed)")
+            for line in rows(name, path, load_module(ckpt).eval(), args.samples):
+                print(line, flush=True)
+        except (FileNotFoundError, ValueError) as err:
+            print(err, file=sys.stderr)
+            return 1
+    return 0
+
+
 def read_eval(path: Path) -> dict | None:
     """A run's `EVAL_FILE` (no pickle), or None when it is missing, from an older layout, or older than
     the run's local checkpoint (the run was resumed and trained further)."""

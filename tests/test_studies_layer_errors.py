@@ -27,3 +27,15 @@ def test_endpoint_errors_use_the_final_layers_winner_and_the_last_valid_step():
     assert torch.isclose(out[0]["minFDE"][0], torch.tensor(3 * math.sqrt(2)))
     # sample 1: step 2 is its last valid one, where hypothesis 2 is exact (its +10 m is at step 4)
     assert out[0]["minFDE"][1] == 0.0
+
+
+def test_probe_names_the_run_without_a_local_checkpoint(tmp_path, monkeypatch, capsys):
+    from studies import wta
+
+    monkeypatch.setattr(wta, "RESULTS", tmp_path)
+    (tmp_path / "mtr_tiny__wta__s0").mkdir()
+    called = []
+    rc = wta.probe_runs("doc", "samples", "| header |", lambda *a: called.append(a) or [], ["mtr_tiny__wta__s0"])
+    out = capsys.readouterr()
+    assert rc == 1 and not called
+    assert "mtr_tiny__wta__s0: no checkpoints/last.ckpt" in out.err and out.out.startswith("| header |")
