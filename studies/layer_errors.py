@@ -21,30 +21,30 @@ from studies import wta
 Tensor = torch.Tensor
 
 
-def endpoint_errors(layer_trajs: list[Tensor], target: Tensor, mask: Tensor) -> list[dict[str, Tensor]]:
+def endpoint_errors(layer_trajs: list[Tensor], target: Tensor, mask: Tensor, final_idx: Tensor) -> list[dict[str, Tensor]]:
     """Per layer, per sample: ``minFDE`` [B] (all K hypotheses at the last valid step), and ``prev`` /
-    ``last`` [B] the final layer's winner's error at the second-to-last / last step (NaN where the
-    sample's future is not valid at every step).
+    ``last`` [B] the error of the final layer's winner (the loss's k*, least ADE) at the second-to-last /
+    last step (NaN where the sample's future is not valid at every step).
 
     Args:
         layer_trajs: L x [B, K, T, >=2] predictions, the last being the final layer.
-        target: [B, T, >=2] ground truth; mask: [B, T] valid steps (every sample has one).
+        target: [B, T, >=2] ground truth; mask: [B, T] valid steps; final_idx: [B] the last valid step
+            (`Batch.target_final_idx`).
     """
+    from unitraj_awta.losses.objective import assignment_distance
+
     mask = mask.bool()
-    B, K, T = layer_trajs[-1].shape[:3]
+    B = target.shape[0]
     rows = torch.arange(B)
-    last_valid = (mask.long() * torch.arange(1, T + 1)).argmax(-1)  # the last valid step
-    goal = target[rows, last_valid, 0:2]  # [B, 2]
-    final = layer_trajs[-1][..., 0:2]
-    ade = ((final - target[:, None, :, 0:2]).norm(dim=-1) * mask[:, None]).sum(-1) / mask.sum(-1)[:, None]
-    winner = ade.argmin(-1)  # [B]
+    goal = target[rows, final_idx, 0:2]  # [B, 2]
+    winner = assignment_distance("ade", layer_trajs[-1], target, mask).argmin(-1)  # [B]
     full = mask.all(-1)
+    nan = torch.full((B,), float("nan"))
     out = []
     for trajs in layer_trajs:
         xy = trajs[..., 0:2]
-        ends = xy[rows, :, last_valid]  # [B, K, 2]
+        ends = xy[rows, :, final_idx]  # [B, K, 2]
         step_err = (xy[rows, winner] - target[..., 0:2]).norm(dim=-1)  # [B, T]
-        nan = torch.full((B,), float("nan"))
         out.append({"minFDE": (ends - goal[:, None]).norm(dim=-1).amin(-1),
                     "prev": torch.where(full, step_err[:, -2], nan), "last": torch.where(full, step_err[:, -1], nan)})
     return out
@@ -60,7 +60,8 @@ def layer_rows(name: str, path, module, samples: int) -> list[str]:
             pred = module.model(batch)
         if pred.layer_trajs is None:
             raise ValueError(f"{path}: the model has one decoder layer; nothing to compare")
-        parts.append(endpoint_errors([t.float() for t in pred.layer_trajs], batch.target.float(), batch.target_mask))
+        parts.append(endpoint_errors([t.float() for t in pred.layer_trajs], batch.target.float(), batch.target_mask,
+                                     batch.target_final_idx.long()))
     lines = []
     for i in range(len(parts[0])):
         col = {k: torch.cat([p[i][k] for p in parts])[:samples] for k in ("minFDE", "prev", "last")}
@@ -73,6 +74,7 @@ def main(argv: list[str] | None = None) -> int:
     return wta.probe_runs(__doc__ or "", "validation samples, the first in cache order",
                           "| run | layer | minFDE6 | winner's error at step T-1 | at step T |\n|---|---|---|---|---|",
                           layer_rows, argv)
+
 
 if __name__ == "__main__":
     sys.exit(main())

@@ -41,5 +41,6 @@ def main(argv: list[str] | None = None) -> int:
     return wta.probe_runs(__doc__ or "", "training samples, the first in cache order",
                           "| run | train minFDE6 | train MR | val minFDE6 | val MR |\n|---|---|---|---|---|", fit_rows, argv)
 
+
 if __name__ == "__main__":
     sys.exit(main())

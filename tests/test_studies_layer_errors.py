@@ -18,7 +18,7 @@ def test_endpoint_errors_use_the_final_layers_winner_and_the_last_valid_step():
     early[:, 2, -1, 0] += 10.0  # layer 0: the winner's last step 10 m off, the step before exact
     early[:, 0] = target + 3.0  # another hypothesis is closer at the endpoint of layer 0
     early[1, 0, 2] = target[1, 2] + 1.0
-    out = endpoint_errors([early, final], target, mask)
+    out = endpoint_errors([early, final], target, mask, torch.tensor([4, 2]))  # the last valid steps
     assert len(out) == 2
     assert out[0]["last"][0] == 10.0 and out[0]["prev"][0] == 0.0  # the winner of the final layer
     assert out[1]["last"][0] == 0.0
@@ -27,6 +27,9 @@ def test_endpoint_errors_use_the_final_layers_winner_and_the_last_valid_step():
     assert torch.isclose(out[0]["minFDE"][0], torch.tensor(3 * math.sqrt(2)))
     # sample 1: step 2 is its last valid one, where hypothesis 2 is exact (its +10 m is at step 4)
     assert out[0]["minFDE"][1] == 0.0
+    # a layer whose own best hypothesis is another one is still scored on the final layer's winner
+    early[:, 1] = target + 0.1
+    assert endpoint_errors([early, final], target, mask, torch.tensor([4, 2]))[0]["last"][0] == 10.0
 
 
 def test_probe_names_the_run_without_a_local_checkpoint(tmp_path, monkeypatch, capsys):
