@@ -6,9 +6,10 @@
     python -m studies.wta evaluate [RUN_DIR ...]   # eval.npz from a local checkpoint (run does it itself)
     python -m studies.wta report [--out docs/study]
 
-`run` launches one `train.py -m` job per (model, loss, seed) that has no `metrics.json` yet (a Hydra
-multirun of one job each, so each run is its own process and its own folder under
-`studies/results/wta/`; a killed run restarts from its `last.ckpt`). All runs share one synthetic
+`run` launches one `train.py -m` job per (model, loss, seed) that has not finished (its `metrics.json`,
+rewritten after every validation, does not hold the last epoch yet). Each is a Hydra multirun of one
+job, so each run is its own process and its own folder under `studies/results/wta/`; a killed run
+restarts from its `last.ckpt`. All runs share one synthetic
 split (seed 0; 4,000 training scenes = about 13.6k samples, 426 optimizer steps of 32 per epoch) and
 one budget (epochs, batch size). aWTA runs twice: ``awta`` with the official schedule (T0 = 10 m,
 rho = 0.834 per epoch: T = 0.05 m at the last of 30 epochs) and ``awta_auto`` with the paper's rule
