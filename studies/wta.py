@@ -7,16 +7,16 @@
     python -m studies.wta report [--out docs/study]
 
 `run` launches one `train.py -m` job per (model, loss, seed) that has not finished (its `metrics.json`,
-rewritten after every validation, does not hold the last epoch yet). Each is a Hydra multirun of one
-job, so each run is its own process and its own folder under `studies/results/wta/`; a killed run
-restarts from its `last.ckpt`. All runs share one synthetic
-split (seed 0; 4,000 training scenes = about 13.6k samples, 426 optimizer steps of 32 per epoch) and
-one budget (epochs, batch size). aWTA runs twice: ``awta`` with the official schedule (T0 = 10 m,
-rho = 0.834 per epoch: T = 0.05 m at the last of 30 epochs) and ``awta_auto`` with the paper's rule
-(T0 = the hypotheses' mean ADE over the first batches, rho such that T = 0.1 m at 2/3 of training).
-``mlp_reference`` (a plain MLP, `unitraj_awta/models/mlp_reference.py`) trains on mean L2. `report` evaluates every finished run's last
-checkpoint on the validation split and writes the table (mean ± std over seeds), per-branch miss rates,
-learning curves with the temperature, and WTA-vs-aWTA plots of the same scenes.
+rewritten after every validation, does not hold the last epoch yet). Each is a Hydra multirun of one job,
+so each run is its own process and its own folder under `studies/results/wta/`; a killed run restarts from
+its `last.ckpt`. All runs share one synthetic split (seed 0; 4,000 training scenes = about 13.6k samples,
+426 optimizer steps of 32 per epoch) and one budget (epochs, batch size). aWTA runs twice: ``awta`` with
+the official schedule (T0 = 10 m, rho = 0.834 per epoch: T = 0.05 m at the last of 30 epochs) and
+``awta_auto`` with the paper's rule (T0 = the hypotheses' mean ADE over the first batches, rho such that T
+= 0.1 m at 2/3 of training). ``mlp_reference`` (a plain MLP, `unitraj_awta/models/mlp_reference.py`)
+trains on mean L2. `report` evaluates every finished run's last checkpoint on the validation split and
+writes the table (mean ± std over seeds), per-branch miss rates, learning curves with the temperature, and
+WTA-vs-aWTA plots of the same scenes.
 
 Definitions used in the table:
 - reference rows (`studies/references.py`): the oracle (the 6 nearest of the generator's own possible
