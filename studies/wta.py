@@ -770,11 +770,15 @@ def _sensitivity(plt, table, settings, evals, out: Path, refs: dict | None = Non
             for k in mk:
                 grid[T0s.index(settings[k]["T0"]), rhos.index(settings[k]["rho"])] = \
                     np.mean([r["minFDE6"] for r in table[k] if r["seed"] in seeds])
-            im = ax.imshow(grid, cmap="viridis_r", aspect="auto")
+            # log colours: one cell that never split (~20 m) would otherwise flatten the 4-7 m cells
+            norm = plt.matplotlib.colors.LogNorm(vmin=np.nanmin(grid), vmax=np.nanmax(grid) * 1.0001)
+            im = ax.imshow(grid, cmap="viridis_r", aspect="auto", norm=norm)
             for i in range(len(T0s)):
                 for j in range(len(rhos)):
                     if np.isfinite(grid[i, j]):
-                        ax.text(j, i, f"{grid[i, j]:.1f}", ha="center", va="center", color="w", fontsize=10)
+                        # dark text on the light (low) end of viridis_r, white on the dark end
+                        ax.text(j, i, f"{grid[i, j]:.1f}", ha="center", va="center", fontsize=10,
+                                color="k" if norm(grid[i, j]) < 0.5 else "w")
             ax.set_xticks(range(len(rhos)), [f"{r:g}" for r in rhos])
             ax.set_yticks(range(len(T0s)), [f"{t:g}" for t in T0s])
             ax.set_xlabel("rho (per epoch)")
@@ -783,7 +787,9 @@ def _sensitivity(plt, table, settings, evals, out: Path, refs: dict | None = Non
             seed_list = f"seed{'s' * (len(seeds) > 1)} {', '.join(map(str, sorted(seeds)))}"
             ax.set_title(f"{model}: aWTA val minFDE6 (m), {seed_list}" +
                          (f"; WTA {np.mean(ref):.2f}" if len(ref) == len(seeds) else ""), fontsize=10)
-            fig.colorbar(im, ax=ax)
+            bar = fig.colorbar(im, ax=ax)
+            for axis_fmt in (bar.ax.yaxis.set_major_formatter, bar.ax.yaxis.set_minor_formatter):
+                axis_fmt(plt.matplotlib.ticker.FormatStrFormatter("%g"))  # metres, not 5 x 10^0
         fig.tight_layout()
         fig.savefig(out / "sensitivity.png", dpi=110)
         plt.close(fig)
