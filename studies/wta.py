@@ -771,7 +771,7 @@ def _sensitivity(plt, table, settings, evals, out: Path, refs: dict | None = Non
                 grid[T0s.index(settings[k]["T0"]), rhos.index(settings[k]["rho"])] = \
                     np.mean([r["minFDE6"] for r in table[k] if r["seed"] in seeds])
             # log colours: one cell that never split (~20 m) would otherwise flatten the 4-7 m cells
-            norm = plt.matplotlib.colors.LogNorm(vmin=np.nanmin(grid), vmax=np.nanmax(grid) * 1.0001)
+            norm = plt.matplotlib.colors.LogNorm(vmin=np.nanmin(grid), vmax=np.nanmax(grid))
             im = ax.imshow(grid, cmap="viridis_r", aspect="auto", norm=norm)
             for i in range(len(T0s)):
                 for j in range(len(rhos)):
@@ -788,8 +788,9 @@ def _sensitivity(plt, table, settings, evals, out: Path, refs: dict | None = Non
             ax.set_title(f"{model}: aWTA val minFDE6 (m), {seed_list}" +
                          (f"; WTA {np.mean(ref):.2f}" if len(ref) == len(seeds) else ""), fontsize=10)
             bar = fig.colorbar(im, ax=ax)
-            for axis_fmt in (bar.ax.yaxis.set_major_formatter, bar.ax.yaxis.set_minor_formatter):
-                axis_fmt(plt.matplotlib.ticker.FormatStrFormatter("%g"))  # metres, not 5 x 10^0
+            metres = plt.matplotlib.ticker.FormatStrFormatter("%g")  # a log axis would print 5 x 10^0
+            bar.ax.yaxis.set_major_formatter(metres)
+            bar.ax.yaxis.set_minor_formatter(metres)
         fig.tight_layout()
         fig.savefig(out / "sensitivity.png", dpi=110)
         plt.close(fig)
