@@ -6,15 +6,16 @@
 
 Budget (issue 13): 4,000 training / 600 validation scenes (426 optimizer steps of 32 per epoch), 30 epochs,
 seeds 0-2; aWTA with the official schedule (T0 10 m, rho 0.834 per epoch) and the paper's rule (awta_auto:
-T0=auto, cool_by 0.66); 2 runs at a time, one thread each. CPU cost with the synthetic sample of
-2026-12-15 (64 lane segments x 6 points, 2.5 m apart) and MTR-tiny's map PointNet of 2026-12-18, two runs
-at a time: ~50-70 s an epoch for Wayformer-tiny (~0.45-0.57 CPU-hour a run), ~120-140 s for MTR-tiny (~1.1),
-~20-28 s for mlp_reference (~0.25) on a 2-core AMD EPYC VM (a 2-core Xeon VM took ~45 / ~120 / ~15 s).
-`run` (3 models x 6 losses x 3 seeds) ~32 CPU-hours, the grid (3 T0 x 3 rho x 3 seeds, Wayformer-tiny)
-~11, MTR-tiny with its lr decay after aWTA's split (WTA + aWTA x 3 seeds) ~6, MTR-tiny aWTA from T0 = 2 m
-(rho 0.834, 3 seeds) ~3, the L2 ablation ~3, MTR-tiny 64 queries + NMS ~5: ~59 CPU-hours in all (~30 hours
-of wall time on 2 cores). A run must finish on the machine it started on: checkpoints are not committed, so
-a run killed at the end of a sitting starts again in the next one.
+T0=auto, cool_by 0.66); 2 runs at a time, one thread each. CPU cost with the synthetic sample of 2026-12-15
+(64 lane segments x 6 points, 2.5 m apart) and MTR-tiny's map PointNet of 2026-12-18, two runs at a time:
+~50-70 s an epoch for Wayformer-tiny (~0.45-0.57 CPU-hour a run), ~120-140 s for MTR-tiny (~1.1), ~20-28 s for
+mlp_reference (~0.25) on a 2-core AMD EPYC VM (a 2-core Xeon VM took ~45 / ~120 / ~15 s). `run` (3 models x 6
+losses x 3 seeds) ~33 CPU-hours, the grid (3 T0 x 3 rho x 3 seeds, Wayformer-tiny; its T0 10 / rho 0.834 cell
+is the table's aWTA run) ~12, MTR-tiny with its lr decay after aWTA's split (WTA + aWTA x 3 seeds) ~7,
+MTR-tiny aWTA from T0 = 2 m (rho 0.834, 3 seeds) ~3, the L2 ablation ~3, MTR-tiny 64 queries + NMS ~5: 96
+runs, ~64 CPU-hours in all (~32 hours of wall time on 2 cores; measured 2026-12-24 over the 80 runs done: 0.51
+/ 1.12 / 0.21 CPU-hour a run of the three models). A run must finish on the machine it started on: checkpoints
+are not committed, so a run killed at the end of a sitting starts again in the next one.
 """
 
 from __future__ import annotations
