@@ -760,6 +760,9 @@ def _sensitivity(plt, table, settings, evals, out: Path, refs: dict | None = Non
     # a grid needs a second schedule per model; a model with only the table's one aWTA run is left out
     models = sorted(m for m in {m for m, _ in exp_keys} if sum(k[0] == m for k in exp_keys) >= 2)
     if models:
+        from matplotlib.colors import LogNorm  # imported lazily, as the caller imports pyplot (Agg first)
+        from matplotlib.ticker import FormatStrFormatter
+
         fig, axes = plt.subplots(1, len(models), figsize=(5.5 * len(models), 4.2), squeeze=False)
         for ax, model in zip(axes[0], models):
             mk = [k for k in exp_keys if k[0] == model]
@@ -771,7 +774,7 @@ def _sensitivity(plt, table, settings, evals, out: Path, refs: dict | None = Non
                 grid[T0s.index(settings[k]["T0"]), rhos.index(settings[k]["rho"])] = \
                     np.mean([r["minFDE6"] for r in table[k] if r["seed"] in seeds])
             # log colours: one cell that never split (~20 m) would otherwise flatten the 4-7 m cells
-            norm = plt.matplotlib.colors.LogNorm(vmin=np.nanmin(grid), vmax=np.nanmax(grid))
+            norm = LogNorm(vmin=np.nanmin(grid), vmax=np.nanmax(grid))
             im = ax.imshow(grid, cmap="viridis_r", aspect="auto", norm=norm)
             for i in range(len(T0s)):
                 for j in range(len(rhos)):
@@ -788,7 +791,7 @@ def _sensitivity(plt, table, settings, evals, out: Path, refs: dict | None = Non
             ax.set_title(f"{model}: aWTA val minFDE6 (m), {seed_list}" +
                          (f"; WTA {np.mean(ref):.2f}" if len(ref) == len(seeds) else ""), fontsize=10)
             bar = fig.colorbar(im, ax=ax)
-            metres = plt.matplotlib.ticker.FormatStrFormatter("%g")  # a log axis would print 5 x 10^0
+            metres = FormatStrFormatter("%g")  # a log axis would print 5 x 10^0
             bar.ax.yaxis.set_major_formatter(metres)
             bar.ax.yaxis.set_minor_formatter(metres)
         fig.tight_layout()
