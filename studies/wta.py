@@ -29,7 +29,10 @@ Definitions used in the table:
   equally; near 0 = a hypothesis WTA left behind, which eff_hyp alone hides).
 - branch covered: some hypothesis ends within 5 m of the true endpoint (looser than MR@2m, which also
   asks for the right speed profile); per-branch MR uses the generator's branch label (0 = straight,
-  the likeliest, ... 3 = U-turn, the rarest).
+  the likeliest, ... 3 = U-turn, the rarest); table.json also holds each run's median minFDE6 per branch
+  (``medFDE_branch<b>``).
+- the gap by branch (`studies/branch_gap.py`): each branch's share of a run's paired minFDE6 gap to its WTA
+  partner (`wta_partner`); the shares add up to the gap.
 """
 
 from __future__ import annotations
@@ -45,6 +48,8 @@ from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import numpy as np
+
+from studies import branch_gap
 
 ROOT = Path(__file__).resolve().parents[1]
 RESULTS = ROOT / "studies" / "results" / "wta"
@@ -466,6 +471,8 @@ def summarise(ev: dict) -> dict[str, float]:
     for b in range(4):
         sel = ev["label"] == b
         row[f"MR_branch{b}"] = ev["miss"][sel].mean() if sel.any() else float("nan")
+        # the median, not the mean: whether a run has a hypothesis on a branch shows as a jump of metres
+        row[f"medFDE_branch{b}"] = float(np.median(ev["minFDE"][sel])) if sel.any() else float("nan")
         row[f"n_branch{b}"] = int(sel.sum())
     return {k: float(v) for k, v in row.items()}
 
@@ -551,10 +558,15 @@ def _reference_lines(refs: dict[str, dict[str, float]] | None, cols: list[str], 
 
 
 def wta_partner(table: dict, model: str, loss: str) -> str:
-    """The WTA run an aWTA run is compared with: the one with its tag when there is one (awta_late_lr ->
-    wta_late_lr: same overrides but the loss), else plain wta (awta_auto, the grid: a schedule of aWTA's own)."""
-    tagged = "wta" + loss[len("awta"):]
-    return tagged if (model, tagged) in table else "wta"
+    """The WTA run a run is compared with: WTA with the longest tail of the run's tag that has a WTA run
+    (awta_late_lr -> wta_late_lr and awta_T2_late_lr -> wta_late_lr: the same lr decay; awta_l2 ->
+    wta_l2), else plain wta (awta_auto, the grid, rwta: a schedule or method of the run's own)."""
+    tag = loss.split("_")[1:]  # "awta_T2_late_lr" -> ["T2", "late", "lr"]
+    for start in range(len(tag)):
+        tagged = "_".join(["wta", *tag[start:]])
+        if (model, tagged) in table:
+            return tagged
+    return "wta"
 
 
 def wta_pairs(table: dict, model: str, loss: str) -> tuple[str, list[tuple[dict, dict]]]:
@@ -661,6 +673,11 @@ def cmd_report(args: argparse.Namespace) -> int:
               "rows of the run's validation split (`studies/references.py`)."]
     ratios = ratio_table(table, main_keys)
     lines += ["", "aWTA against WTA, paired by seed (< 1: aWTA better):", "", ratios]
+    gaps = branch_gap.gap_table(evals, sorted(table), lambda m, lo: None if lo.startswith("wta")
+                                else wta_partner(table, m, lo))
+    lines += ["", "Where each run's minFDE6 differs from its WTA partner's, by branch (`studies/branch_gap.py`: "
+              "each branch's share of the paired gap of the means, in m; the shares add up to the gap; "
+              "> 0: the run is worse):", "", gaps]
     text = "\n".join(lines)
     (out / "table.md").write_text(text + "\n")
     (out / "table.json").write_text(json.dumps(

@@ -5,6 +5,7 @@ import math
 from pathlib import Path
 from types import SimpleNamespace
 
+import numpy as np
 import pytest
 
 from studies import plan
@@ -44,6 +45,7 @@ def test_summary_counts_hypotheses_and_branches():
     assert row["minFDE6"] == 2.5 and row["covered"] == 0.75
     assert row["MR_branch0"] == 0.5 and row["MR_branch1"] == 1.0 and math.isnan(row["MR_branch2"])
     assert row["n_branch3"] == 1
+    assert row["medFDE_branch0"] == 1.5 and row["medFDE_branch3"] == 4.0 and math.isnan(row["medFDE_branch2"])
     assert row["least_won"] == 0.0  # modes 3-5 never win
     every_mode_wins = {"winner": np.array([0, 1, 2, 3, 4, 5, 5, 5]), "label": np.zeros(8, int),
                        **{k: np.ones(8) for k in ("minFDE", "minADE", "miss", "brier", "cover")}}
@@ -309,3 +311,49 @@ def test_committed_reports_name_split_folders_relative_to_the_repository(tmp_pat
     inside = study_wta.ROOT / "data" / "study" / "split" / "val"
     assert study_wta.repo_relative(str(inside)) == "data/study/split/val"
     assert study_wta.repo_relative(str(tmp_path / "val")) == str(tmp_path / "val")  # outside: left as given
+
+
+def test_a_tagged_run_is_paired_with_the_wta_run_of_the_longest_tail_of_its_tag():
+    table = {("m", k): [] for k in ("wta", "wta_late_lr", "wta_l2", "awta_T2_late_lr", "awta_T2_rho0.834",
+                                    "awta_l2", "rwta", "awta_auto")}
+    partner = {lo: study_wta.wta_partner(table, "m", lo) for m, lo in table if not lo.startswith("wta")}
+    # the probe with the late decay is set against WTA with the same decay, not against plain WTA
+    assert partner == {"awta_T2_late_lr": "wta_late_lr", "awta_T2_rho0.834": "wta", "awta_l2": "wta_l2",
+                       "rwta": "wta", "awta_auto": "wta"}
+    assert study_wta.wta_partner({}, "other", "awta_late_lr") == "wta"  # no tagged WTA run of that model
+
+
+def _per_sample(fde, label):
+    return {"minFDE": np.array(fde, np.float32), "label": np.array(label, np.int64),
+            "index": np.arange(len(fde), dtype=np.int64)}
+
+
+def test_the_gap_by_branch_adds_up_to_the_paired_gap_and_lands_on_the_branch_that_lost():
+    from studies import branch_gap
+
+    label = [0, 0, 0, 1, 1, 3]
+    wta = _per_sample([1.0, 2.0, 1.0, 2.0, 3.0, 10.0], label)
+    run = _per_sample([1.5, 2.0, 0.5, 8.0, 9.0, 10.0], label)  # straight level, right 12 m worse in all
+    parts = branch_gap.gap_by_branch(run, wta)
+    assert parts.shape == (4,)
+    assert parts == pytest.approx([0.0, 2.0, 0.0, 0.0])
+    assert parts.sum() == pytest.approx(run["minFDE"].mean() - wta["minFDE"].mean())
+    shuffled = {**wta, "index": wta["index"][::-1].copy()}
+    with pytest.raises(ValueError, match="different samples"):
+        branch_gap.gap_by_branch(run, shuffled)
+    with pytest.raises(ValueError, match="outside 0..3"):
+        branch_gap.gap_by_branch(_per_sample([1.0], [4]), _per_sample([1.0], [4]))
+
+
+def test_the_gap_table_pairs_the_seeds_both_runs_have():
+    from studies import branch_gap
+
+    label = [0, 1]
+    evals = {("m", "wta", "s0"): _per_sample([1.0, 1.0], label), ("m", "wta", "s1"): _per_sample([1.0, 1.0], label),
+             ("m", "awta", "s0"): _per_sample([1.0, 5.0], label), ("m", "awta", "s1"): _per_sample([3.0, 1.0], label),
+             ("m", "awta", "s2"): _per_sample([99.0, 99.0], label)}  # no WTA seed 2: left out
+    text = branch_gap.gap_table(evals, [("m", "awta"), ("m", "wta")], lambda m, lo: None if lo == "wta" else "wta")
+    rows = text.splitlines()[2:]
+    assert len(rows) == 1
+    # seed 0: right +2.0 (gap 2.0); seed 1: straight +1.0 (gap 1.0)
+    assert rows[0] == "| m | awta | wta | 2 | +1.50 ± 0.71 | +0.50 ± 0.71 | +1.00 ± 1.41 | +0.00 ± 0.00 | +0.00 ± 0.00 |"
