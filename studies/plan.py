@@ -12,9 +12,10 @@ T0=auto, cool_by 0.66); 2 runs at a time, one thread each. CPU cost with the syn
 mlp_reference (~0.25) on a 2-core AMD EPYC VM (a 2-core Xeon VM took ~45 / ~120 / ~15 s). `run` (3 models x 6
 losses x 3 seeds) ~33 CPU-hours, the grid (3 T0 x 3 rho x 3 seeds, Wayformer-tiny; its T0 10 / rho 0.834 cell
 is the table's aWTA run) ~12, MTR-tiny with its lr decay after aWTA's split (WTA + aWTA x 3 seeds) ~7,
-MTR-tiny aWTA from T0 = 2 m (rho 0.834, 3 seeds) ~3, the L2 ablation ~3, MTR-tiny 64 queries + NMS ~5: 96
-runs, ~64 CPU-hours in all (~32 hours of wall time on 2 cores; measured 2026-12-24 over the 80 runs done: 0.51
-/ 1.12 / 0.21 CPU-hour a run of the three models). A run must finish on the machine it started on: checkpoints
+MTR-tiny aWTA from T0 = 2 m (rho 0.834, 3 seeds) ~3, the L2 ablation ~3, MTR-tiny 64 queries + NMS ~5,
+MTR-tiny with learned query content (WTA + aWTA from T0 = 2 m x 3 seeds) ~7: 102 runs, ~71 CPU-hours in all
+(~35 hours of wall time on 2 cores; measured 2026-12-24 over the 80 runs done: 0.51 / 1.12 / 0.21 CPU-hour a
+run of the three models). A run must finish on the machine it started on: checkpoints
 are not committed, so a run killed at the end of a sitting starts again in the next one.
 """
 
@@ -30,15 +31,24 @@ from studies import free_hypotheses, wta
 #: so the default decay cuts the lr inside the split, and aWTA refines at 1/2-1/4 of WTA's lr
 #: (docs/method.md §7.10). Quoted: Hydra's override grammar takes the interpolation as a string.
 LATE_LR = "model.scheduler.milestones='${epochs_at:${trainer.max_epochs},[0.7,0.8,0.9,0.95]}'"
+#: MTR-tiny's queries start from a learned content (N(0, 1)) rather than MTR's zeros
+QRANDOM = "model.query_init=random"
 
 #: (module, argv) steps: the table, MTR-tiny with its lr decay after aWTA's split, MTR-tiny aWTA from
-#: T0 = 2 m, the L2 ablation, the T0 x rho grid, MTR with anchors, free hypotheses, report
+#: T0 = 2 m, MTR-tiny with learned query content, the L2 ablation, the T0 x rho grid, MTR with anchors,
+#: free hypotheses, report
 PLAN: list[tuple[str, list[str]]] = [
     ("wta", ["run"]),
     ("wta", ["run", "--models", "mtr_tiny", "--losses", "wta", "awta", "--set", LATE_LR, "--tag", "_late_lr"]),
     # MTR-tiny splits slowly from T0 = 10 m (epochs 6-18): does it split sooner from below the split, as
     # Wayformer-tiny does (epoch 2-3 from T0 = 2 m against epoch 8)?
     ("wta", ["grid", "--models", "mtr_tiny", "--T0s", "2", "--rhos", "0.834"]),
+    # ... and with a learned initial query content instead of MTR's zeros, with which the six queries
+    # differ only by their intention-point embeddings (seed 0: aWTA from T0 = 2 m 3.59 m against WTA's
+    # 3.70 m; with zero content 4.71 against 3.39 m; docs/method.md §7.10)
+    ("wta", ["run", "--models", "mtr_tiny", "--losses", "wta", "--set", QRANDOM, "--tag", "_qrandom"]),
+    ("wta", ["run", "--models", "mtr_tiny", "--losses", "awta", "--T0", "2", "--rho", "0.834", "--set", QRANDOM,
+             "--tag", "_T2_qrandom"]),
     ("wta", ["run", "--models", "wayformer_tiny", "--losses", "wta", "awta", "--set", "loss.regression=l2",
              "--tag", "_l2"]),
     ("wta", ["grid", "--models", "wayformer_tiny"]),
