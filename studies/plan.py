@@ -44,8 +44,8 @@ PLAN: list[tuple[str, list[str]]] = [
     # Wayformer-tiny does (epoch 2-3 from T0 = 2 m against epoch 8)?
     ("wta", ["grid", "--models", "mtr_tiny", "--T0s", "2", "--rhos", "0.834"]),
     # ... and with a learned initial query content instead of MTR's zeros, with which the six queries
-    # differ only by their intention-point embeddings (seed 0: aWTA from T0 = 2 m 3.59 m against WTA's
-    # 3.70 m; with zero content 4.71 against 3.39 m; docs/method.md §7.10)
+    # differ only by their intention-point embeddings (3 seeds: aWTA from T0 = 2 m / WTA 0.88 +- 0.08,
+    # with zero content 1.13 +- 0.35; docs/method.md §7.10)
     ("wta", ["run", "--models", "mtr_tiny", "--losses", "wta", "--set", QRANDOM, "--tag", "_qrandom"]),
     ("wta", ["run", "--models", "mtr_tiny", "--losses", "awta", "--T0", "2", "--rho", "0.834", "--set", QRANDOM,
              "--tag", "_T2_qrandom"]),
