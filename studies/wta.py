@@ -195,10 +195,20 @@ def cpu_name() -> str:
     return platform.processor() or platform.machine()
 
 
+def cpu_kernels() -> str:
+    """The instruction set torch's CPU kernels use here (`AVX512`, `AVX2`, `DEFAULT`): VMs often report one
+    model name ("AMD EPYC") for CPUs of different generations, whose kernels round differently."""
+    import torch
+
+    return str(torch.backends.cpu.get_cpu_capability())
+
+
 def note_machine(out: Path, resumed: bool) -> None:
     """Append this launch's machine to the run's `MACHINE_FILE` (committed): float results differ between
-    CPU models (other kernels), and a resumed run may have trained on more than one."""
+    CPU models and kernel sets, and a resumed run may have trained on more than one."""
     import datetime
+
+    import torch
 
     path = out / MACHINE_FILE
     try:
@@ -206,18 +216,36 @@ def note_machine(out: Path, resumed: bool) -> None:
     except ValueError:
         entries = []
     entries.append({"started": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
-                    "resumed": resumed, "cpu": cpu_name(), "cores": os.cpu_count(), "threads": 1})
+                    "resumed": resumed, "cpu": cpu_name(), "kernels": cpu_kernels(), "torch": torch.__version__,
+                    "cores": os.cpu_count(), "threads": 1})
     tmp = path.with_name(path.name + ".tmp")
     tmp.write_text(json.dumps(entries, indent=1) + "\n")
     tmp.replace(path)
 
 
 def run_cpus(path: Path) -> list[str]:
-    """The CPU models a run trained on (its `MACHINE_FILE`; empty for runs from before the file)."""
+    """The CPU models a run trained on, each with its kernel set (`"AMD EPYC, AVX512"`; `"..., kernels not
+    recorded"` for launches from before 2026-12-24 21:00) from its `MACHINE_FILE`; empty for runs from before
+    the file."""
     try:
-        return sorted({e["cpu"] for e in json.loads((path / MACHINE_FILE).read_text())})
+        return sorted({f"{e['cpu']}, {e.get('kernels') or 'kernels not recorded'}"
+                       for e in json.loads((path / MACHINE_FILE).read_text())})
     except (OSError, ValueError, KeyError, TypeError):
         return []
+
+
+def cross_machine_pairs(table: dict, runs: list[Path]) -> list[str]:
+    """Runs whose WTA partner of the same seed (`wta_partner`) trained on another CPU model or kernel set
+    (`run_cpus`): with the same initial weights and batch order, their numbers still differ from the first
+    epoch on for that reason as well as the loss."""
+    machines = {p.name: run_cpus(p) for p in runs}
+    crossed = []
+    for p in runs:
+        model, loss, seed = p.name.split("__")
+        partner = f"{model}__{wta_partner(table, model, loss)}__{seed}"
+        if not loss.startswith("wta") and partner in machines and machines[partner] != machines[p.name]:
+            crossed.append(p.name)
+    return crossed
 
 
 def _evaluate_in_subprocess(out: Path, status: str) -> tuple[str, int]:
@@ -667,8 +695,12 @@ def cmd_report(args: argparse.Namespace) -> int:
     for p in runs:
         for cpu in run_cpus(p) or ["not recorded"]:
             cpus[cpu] = cpus.get(cpu, 0) + 1
-    lines += ["", "Trained on (runs per CPU model, `machine.json`; float results differ between CPU models): " +
+    lines += ["", "Trained on (runs per CPU model and kernel set, `machine.json`; float results differ between them): " +
               "; ".join(f"{cpu}: {n}" for cpu, n in sorted(cpus.items()))]
+    crossed = cross_machine_pairs(table, runs)
+    if crossed:
+        lines += ["", "Paired with a WTA run of the same seed that trained on another CPU model or kernel set "
+                  f"(float results differ from the first epoch): {', '.join(crossed)}"]
     lines += ["", "gain: the fraction of the attainable gain, (CV - minFDE6) / (CV - oracle), with the reference "
               "rows of the run's validation split (`studies/references.py`)."]
     ratios = ratio_table(table, main_keys)

@@ -7,6 +7,7 @@ from types import SimpleNamespace
 
 import numpy as np
 import pytest
+import torch
 
 from studies import plan
 from studies import wta as study_wta
@@ -78,7 +79,9 @@ def test_pool_makes_model_overrides_once_per_model_and_hands_them_to_every_run(m
     # each launch notes the CPU it trains on (results differ between CPU models)
     machine = json.loads((tmp_path / "mtr_tiny__wta__s0" / "machine.json").read_text())
     assert len(machine) == 1 and machine[0]["cpu"] == study_wta.cpu_name() and machine[0]["resumed"] is False
-    assert study_wta.run_cpus(tmp_path / "mtr_tiny__wta__s0") == [study_wta.cpu_name()]
+    # ... and the kernel set: one VM model name can hide CPUs of other generations (AVX2 / AVX512)
+    assert machine[0]["kernels"] == torch.backends.cpu.get_cpu_capability() and machine[0]["torch"] == torch.__version__
+    assert study_wta.run_cpus(tmp_path / "mtr_tiny__wta__s0") == [f"{study_wta.cpu_name()}, {machine[0]['kernels']}"]
     by_dir = {next(a for a in c if a.startswith("hydra.sweep.subdir=")).split("=")[1]: c for c in cmds}
     assert set(by_dir) == {"mtr_tiny__wta__s0", "mtr_tiny__awta__s0", "wayformer_tiny__wta__s1"}
     assert "model.x=mtr_tiny" in by_dir["mtr_tiny__awta__s0"] and "trainer.x=1" in by_dir["mtr_tiny__awta__s0"]
@@ -86,6 +89,31 @@ def test_pool_makes_model_overrides_once_per_model_and_hands_them_to_every_run(m
     # only aWTA gets the temperature schedule
     assert "loss.T0=10.0" in by_dir["mtr_tiny__awta__s0"]
     assert not any(a.startswith("loss.T0") for a in by_dir["mtr_tiny__wta__s0"])
+
+
+def test_run_cpus_names_each_launchs_kernels_and_marks_launches_from_before_they_were_recorded(tmp_path):
+    (tmp_path / "machine.json").write_text(json.dumps([
+        {"started": "2026-12-22T05:15:50+00:00", "resumed": False, "cpu": "AMD EPYC", "cores": 2, "threads": 1},
+        {"started": "2026-12-24T21:00:00+00:00", "resumed": True, "cpu": "AMD EPYC", "kernels": "AVX512",
+         "torch": "2.13.0+cpu", "cores": 2, "threads": 1}]))
+    assert study_wta.run_cpus(tmp_path) == ["AMD EPYC, AVX512", "AMD EPYC, kernels not recorded"]
+    assert study_wta.run_cpus(tmp_path / "missing") == []
+
+
+def test_cross_machine_pairs_names_runs_whose_wta_partner_trained_on_other_kernels(tmp_path):
+    def launch(name, kernels):
+        (tmp_path / name).mkdir()
+        entry = {"started": "2026-12-24T21:00:00+00:00", "resumed": False, "cpu": "AMD EPYC", "cores": 2,
+                 "threads": 1, **({"kernels": kernels} if kernels else {})}
+        (tmp_path / name / "machine.json").write_text(json.dumps([entry]))
+        return tmp_path / name
+
+    runs = [launch("m__wta__s0", None), launch("m__ewta__s0", "AVX512"), launch("m__awta__s0", None),
+            launch("m__wta_late_lr__s1", "AVX512"), launch("m__awta_late_lr__s1", "AVX512"),
+            launch("m__dac__s1", "AVX512")]  # no plain WTA run of seed 1: nothing to compare it with
+    table = {("m", "wta"): [], ("m", "ewta"): [], ("m", "awta"): [], ("m", "wta_late_lr"): [],
+             ("m", "awta_late_lr"): [], ("m", "dac"): []}
+    assert study_wta.cross_machine_pairs(table, runs) == ["m__ewta__s0"]
 
 
 def test_epoch_seconds_is_the_median_of_the_logged_epochs():
