@@ -225,8 +225,8 @@ def note_machine(out: Path, resumed: bool) -> None:
 
 def run_cpus(path: Path) -> list[str]:
     """The CPU models a run trained on, each with its kernel set (`"AMD EPYC, AVX512"`; `"..., kernels not
-    recorded"` for launches from before 2026-12-24 21:00) from its `MACHINE_FILE`; empty for runs from before
-    the file."""
+    recorded"` for launches from before the field, 2026-12-24) from its `MACHINE_FILE`; empty for runs from
+    before the file."""
     try:
         return sorted({f"{e['cpu']}, {e.get('kernels') or 'kernels not recorded'}"
                        for e in json.loads((path / MACHINE_FILE).read_text())})
@@ -700,7 +700,7 @@ def cmd_report(args: argparse.Namespace) -> int:
     crossed = cross_machine_pairs(table, runs)
     if crossed:
         lines += ["", "Paired with a WTA run of the same seed that trained on another CPU model or kernel set "
-                  f"(float results differ from the first epoch): {', '.join(crossed)}"]
+                  f"(float results differ from the first epoch; such a pair is no closer than two seeds): {', '.join(crossed)}"]
     lines += ["", "gain: the fraction of the attainable gain, (CV - minFDE6) / (CV - oracle), with the reference "
               "rows of the run's validation split (`studies/references.py`)."]
     ratios = ratio_table(table, main_keys)
