@@ -234,17 +234,16 @@ def run_cpus(path: Path) -> list[str]:
         return []
 
 
-def cross_machine_pairs(table: dict, runs: list[Path]) -> list[str]:
-    """Runs whose WTA partner of the same seed (`wta_partner`) trained on another CPU model or kernel set
-    (`run_cpus`): with the same initial weights and batch order, their numbers still differ from the first
-    epoch on for that reason as well as the loss."""
-    machines = {p.name: run_cpus(p) for p in runs}
+def cross_machine_pairs(table: dict, machines: dict[str, list[str]]) -> list[str]:
+    """Runs whose WTA partner of the same seed (`wta_partner`) trained on another CPU model or kernel set;
+    `machines`: run folder name -> its `run_cpus`. With the same initial weights and batch order, their
+    numbers still differ from the first epoch on for that reason as well as the loss."""
     crossed = []
-    for p in runs:
-        model, loss, seed = p.name.split("__")
+    for name, cpus in machines.items():
+        model, loss, seed = name.split("__")
         partner = f"{model}__{wta_partner(table, model, loss)}__{seed}"
-        if not loss.startswith("wta") and partner in machines and machines[partner] != machines[p.name]:
-            crossed.append(p.name)
+        if not loss.startswith("wta") and partner in machines and machines[partner] != cpus:
+            crossed.append(name)
     return crossed
 
 
@@ -691,13 +690,14 @@ def cmd_report(args: argparse.Namespace) -> int:
         cv = evals[next(k for k in evals if k[:2] == main_keys[0])]["cv_fde"]
         lines.append(f"Constant-velocity reference (one hypothesis, Kalman filter on the history): FDE {cv.mean():.2f} m, "
                      f"MR@2m {(cv > 2.0).mean():.3f}.")
+    machines = {p.name: run_cpus(p) for p in runs}
     cpus: dict[str, int] = {}
-    for p in runs:
-        for cpu in run_cpus(p) or ["not recorded"]:
+    for run_machines in machines.values():
+        for cpu in run_machines or ["not recorded"]:
             cpus[cpu] = cpus.get(cpu, 0) + 1
     lines += ["", "Trained on (runs per CPU model and kernel set, `machine.json`; float results differ between them): " +
               "; ".join(f"{cpu}: {n}" for cpu, n in sorted(cpus.items()))]
-    crossed = cross_machine_pairs(table, runs)
+    crossed = cross_machine_pairs(table, machines)
     if crossed:
         lines += ["", "Paired with a WTA run of the same seed that trained on another CPU model or kernel set "
                   f"(float results differ from the first epoch; such a pair is no closer than two seeds): {', '.join(crossed)}"]

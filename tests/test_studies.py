@@ -113,7 +113,8 @@ def test_cross_machine_pairs_names_runs_whose_wta_partner_trained_on_other_kerne
             launch("m__dac__s1", "AVX512")]  # no plain WTA run of seed 1: nothing to compare it with
     table = {("m", "wta"): [], ("m", "ewta"): [], ("m", "awta"): [], ("m", "wta_late_lr"): [],
              ("m", "awta_late_lr"): [], ("m", "dac"): []}
-    assert study_wta.cross_machine_pairs(table, runs) == ["m__ewta__s0"]
+    machines = {p.name: study_wta.run_cpus(p) for p in runs}
+    assert study_wta.cross_machine_pairs(table, machines) == ["m__ewta__s0"]
 
 
 def test_epoch_seconds_is_the_median_of_the_logged_epochs():
