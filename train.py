@@ -6,8 +6,8 @@
     python train.py ckpt_path=RUN/checkpoints/last.ckpt   # resume exactly where RUN stopped
 
 Each run writes into its Hydra folder (``run_dir``): ``checkpoints/last.ckpt`` and the best by val minFDE6,
-``metrics.json`` (last validation), ``history.csv`` (one row per epoch), ``resolved_config.yaml``, ``plots/``
-and the logger's files.
+``metrics.json`` (last validation), ``history.csv`` (one row per epoch), ``resolved_config.yaml``,
+``machine.json`` (the CPU, kernel set, torch and GPU of each launch), ``plots/`` and the logger's files.
 See docs/usage.md.
 """
 
@@ -35,6 +35,7 @@ from unitraj_awta.config_resolvers import register_resolvers
 from unitraj_awta.data.cache import CacheError
 from unitraj_awta.guards import NonFiniteError
 from unitraj_awta.history import HistoryLogger
+from unitraj_awta.machine import machine_change, note_launch, read_launches
 from unitraj_awta.module import ForecastModule
 
 log = logging.getLogger("train")
@@ -100,6 +101,21 @@ def set_float_mode(cfg: DictConfig) -> None:
     torch.set_flush_denormal(bool(cfg.get("flush_denormal", True)))
 
 
+def note_machine(run_dir: Path, ckpt_path: str | None) -> None:
+    """Record this launch's machine in ``<run_dir>/machine.json`` (unitraj_awta/machine.py). A resumed run
+    that goes on on another CPU, kernel set, torch or GPU than its earlier launches (those of this folder, or
+    of the checkpoint's run folder when it resumes elsewhere) gets a warning: float results differ between
+    machines, so from there on it will not repeat a run made on one machine bit for bit."""
+    launches = note_launch(run_dir, resumed=bool(ckpt_path))
+    if not ckpt_path:
+        return
+    earlier = launches[:-1] or read_launches(Path(ckpt_path).parent.parent)
+    change = machine_change([*earlier, launches[-1]])
+    if change:
+        log.warning("resumed on another machine (%s): from here on this run's numbers differ from those of a "
+                    "run trained on one machine", change)
+
+
 def check_resume(ckpt_path: str | None, trainer_cfg) -> None:
     """A resume checkpoint must be sound (`verify_checkpoint`) and leave something to train."""
     if not ckpt_path:
@@ -138,6 +154,7 @@ def train(cfg: DictConfig) -> dict:
     resolved = OmegaConf.to_container(cfg, resolve=True)
     if trainer.is_global_zero:  # what this run really used (.hydra/config.yaml keeps the interpolations)
         OmegaConf.save(resolved, run_dir / "resolved_config.yaml")
+        note_machine(run_dir, cfg.get("ckpt_path"))
     for logger in loggers:
         logger.log_hyperparams(resolved)
     try:

@@ -24,7 +24,6 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from benchmarks.machine import cpu_name
 from benchmarks.synthetic_exports import write_synthetic_exports
 from data_prep.av2 import Av2Source
 from data_prep.pipeline import run_pipeline
@@ -34,6 +33,7 @@ from data_prep.womd import WomdSource
 from unitraj_awta.data.cache import CacheReader
 from unitraj_awta.data.cache_columns import read_column
 from unitraj_awta.data.dataset import SampleDataset
+from unitraj_awta.machine import cpu_name
 
 ROOT = Path(__file__).resolve().parents[1]
 SHARED = ROOT.parent / "shared" / "data"  # ../shared/data beside the repository (--shared to point elsewhere)

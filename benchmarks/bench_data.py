@@ -31,7 +31,6 @@ import numpy as np
 import torch
 from torch.utils.data import DataLoader
 
-from benchmarks.machine import cpu_name
 from data_prep.pipeline import run_pipeline
 from data_prep.presets import sample_config
 from data_prep.scenarionet import ScenarioNetSource
@@ -41,6 +40,7 @@ from data_prep.womd import WomdSource
 from unitraj_awta.data.cache import CacheReader, write_json_atomic
 from unitraj_awta.data.dataset import SampleDataset, collate_samples
 from unitraj_awta.data.samples import build_samples
+from unitraj_awta.machine import cpu_name
 
 UNITRAJ_BYTES = {"wayformer": 1.51e6, "mtr": 2.11e6}
 # ../shared/data beside the repository (CI's layout), else the workspace's copy

@@ -35,9 +35,9 @@ from pathlib import Path
 import torch
 import torch.nn.functional as F
 
-from benchmarks.machine import cpu_name as cpu_model
 from unitraj_awta.data.batch import random_batch
 from unitraj_awta.losses import AnnealedWTA, MultiHypothesisLoss, Progress, native
+from unitraj_awta.machine import cpu_name as cpu_model
 from unitraj_awta.models.prediction import Prediction
 from unitraj_awta.module import loss_inputs
 

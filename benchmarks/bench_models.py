@@ -23,7 +23,7 @@ import sys
 import time
 from pathlib import Path
 
-from benchmarks.machine import cpu_name as cpu_model
+from unitraj_awta.machine import cpu_kernels, cpu_name
 
 ROOT = Path(__file__).resolve().parents[1]
 RESULTS = ROOT / "benchmarks" / "results" / "models.json"
@@ -255,7 +255,7 @@ def main(argv: list[str] | None = None) -> int:
             print(f"{name}{' bf16' if bf16 else ''}: step {rows[-1]['step_s']} s, spread "
                   f"{_spread_cell(rows[-1])} m", file=sys.stderr)
     peak = max(peak, matmul_peak("float32"))  # again at the end: the machine is shared
-    result = {"date": time.strftime("%Y-%m-%d"), "cpu": cpu_model(), "cores": os.cpu_count(),
+    result = {"date": time.strftime("%Y-%m-%d"), "cpu": cpu_name(), "kernels": cpu_kernels(), "cores": os.cpu_count(),
               "torch_threads": rows[0]["threads"] if rows else None, "matmul_peak_fp32_flops": peak,
               "matmul_peak_bf16_flops": peak_bf16, "load_average_start_end": [load_start[0], os.getloadavg()[0]],
               "anchor": ANCHORS, "rows": rows}

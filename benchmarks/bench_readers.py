@@ -23,7 +23,6 @@ from pathlib import Path
 
 import torch
 
-from benchmarks.machine import cpu_name
 from benchmarks.synthetic_exports import write_synthetic_exports
 from data_prep.av2 import Av2Source
 from data_prep.presets import sample_config
@@ -31,6 +30,7 @@ from data_prep.scenarionet import ScenarioNetSource
 from data_prep.womd import WomdSource
 from unitraj_awta.data.cache import CacheReader
 from unitraj_awta.data.samples import SampleConfig, build_samples
+from unitraj_awta.machine import cpu_name
 
 SHARED = Path(__file__).resolve().parents[2] / "shared" / "data"
 # No UniTraj anchor here: these inputs (synthetic exports, the nuScenes-mini scenes) are not the ones

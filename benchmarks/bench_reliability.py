@@ -19,9 +19,9 @@ import torch
 from hydra import compose, initialize_config_dir
 from hydra.utils import instantiate
 
-from benchmarks.machine import cpu_name
 from unitraj_awta.config_resolvers import register_resolvers
 from unitraj_awta.guards import NonFiniteGuard
+from unitraj_awta.machine import cpu_name
 from unitraj_awta.optim import network_config
 
 REPO = Path(__file__).resolve().parents[1]

@@ -24,7 +24,7 @@ import time
 from pathlib import Path
 
 from benchmarks.bench_models import matmul_peak
-from benchmarks.machine import cpu_name
+from unitraj_awta.machine import cpu_kernels, cpu_name
 
 OUT = Path(__file__).parent / "results" / "bench_train_speed.json"
 #: label -> (lane segments, points per segment, metres between points)
@@ -112,7 +112,8 @@ def main(argv: list[str] | None = None) -> int:
                       f"{r['samples_per_wall_s']:7.1f} samples/s wall  {r['flops_per_sample'] / 1e9:.2f} GFLOP/sample "
                       f"{r['pct_peak']:.1f} % of the matmul peak", flush=True)
     out = {"date": dt.datetime.now(dt.timezone.utc).isoformat(timespec="seconds"), "cpu": cpu_name(),
-           "threads": args.threads, "load_avg": os.getloadavg(), "matmul_peak_flop_per_cpu_s": peak, "rows": rows}
+           "kernels": cpu_kernels(), "threads": args.threads, "load_avg": os.getloadavg(),
+           "matmul_peak_flop_per_cpu_s": peak, "rows": rows}
     OUT.parent.mkdir(parents=True, exist_ok=True)
     tmp_out = OUT.with_suffix(".json.tmp")
     tmp_out.write_text(json.dumps(out, indent=1))

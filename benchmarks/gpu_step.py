@@ -34,7 +34,7 @@ import torch
 
 from benchmarks import bench_losses
 from benchmarks.bench_models import DATA, SIZES, build_model
-from benchmarks.machine import cpu_name
+from unitraj_awta.machine import cpu_name
 
 ROOT = Path(__file__).resolve().parents[1]
 RESULTS = ROOT / "benchmarks" / "results" / "gpu.json"

@@ -50,6 +50,7 @@ from pathlib import Path
 import numpy as np
 
 from studies import branch_gap
+from unitraj_awta.machine import MACHINE_FILE, run_machines
 
 ROOT = Path(__file__).resolve().parents[1]
 RESULTS = ROOT / "studies" / "results" / "wta"
@@ -160,16 +161,12 @@ def launch(model: str, loss: str, seed: int, args: argparse.Namespace, extra: tu
            *study_overrides(args), *model_args, *sched, *args.set, *extra, *resume,
            f"hydra.sweep.dir={out.parent}", f"hydra.sweep.subdir={out.name}"]
     env = dict(os.environ, WANDB_MODE="disabled", OMP_NUM_THREADS="1", MKL_NUM_THREADS="1")
-    out.mkdir(parents=True, exist_ok=True)
-    note_machine(out, resumed=bool(resume))
+    out.mkdir(parents=True, exist_ok=True)  # train.py notes each launch's machine in it (MACHINE_FILE)
     with open(out / "train.log", "a") as log:
         rc = subprocess.call(cmd, cwd=ROOT, env=env, stdout=log, stderr=subprocess.STDOUT)
     if rc != 0:
         return f"{out.name}: failed (rc {rc}, see train.log)", rc
     return _evaluate_in_subprocess(out, "ok")
-
-
-MACHINE_FILE = "machine.json"
 
 
 def _drop_partial(out: Path) -> None:
@@ -182,61 +179,9 @@ def _drop_partial(out: Path) -> None:
         print(f"{out.name}: no checkpoint to resume from; removed the partial {', '.join(stale)}", flush=True)
 
 
-def cpu_name() -> str:
-    """The CPU's model name (Linux /proc/cpuinfo; `platform.processor()` elsewhere)."""
-    import platform
-
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or platform.machine()
-
-
-def cpu_kernels() -> str:
-    """The instruction set torch's CPU kernels use here (`AVX512`, `AVX2`, `DEFAULT`): VMs often report one
-    model name ("AMD EPYC") for CPUs of different generations, whose kernels round differently."""
-    import torch
-
-    return str(torch.backends.cpu.get_cpu_capability())
-
-
-def note_machine(out: Path, resumed: bool) -> None:
-    """Append this launch's machine to the run's `MACHINE_FILE` (committed): float results differ between
-    CPU models and kernel sets, and a resumed run may have trained on more than one."""
-    import datetime
-
-    import torch
-
-    path = out / MACHINE_FILE
-    try:
-        entries = json.loads(path.read_text()) if path.is_file() else []
-    except ValueError:
-        entries = []
-    entries.append({"started": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
-                    "resumed": resumed, "cpu": cpu_name(), "kernels": cpu_kernels(), "torch": torch.__version__,
-                    "cores": os.cpu_count(), "threads": 1})
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(json.dumps(entries, indent=1) + "\n")
-    tmp.replace(path)
-
-
-def run_cpus(path: Path) -> list[str]:
-    """The CPU models a run trained on, each with its kernel set (`"AMD EPYC, AVX512"`; `"..., kernels not
-    recorded"` for launches from before the field, 2026-12-24) from its `MACHINE_FILE`; empty for runs from
-    before the file."""
-    try:
-        return sorted({f"{e['cpu']}, {e.get('kernels') or 'kernels not recorded'}"
-                       for e in json.loads((path / MACHINE_FILE).read_text())})
-    except (OSError, ValueError, KeyError, TypeError):
-        return []
-
-
 def cross_machine_pairs(table: dict, machines: dict[str, list[str]]) -> list[str]:
     """Runs whose WTA partner of the same seed (`wta_partner`) trained on another CPU model or kernel set;
-    `machines`: run folder name -> its `run_cpus`. With the same initial weights and batch order, their
+    `machines`: run folder name -> its `run_machines`. With the same initial weights and batch order, their
     numbers still differ from the first epoch on for that reason as well as the loss."""
     crossed = []
     for name, cpus in machines.items():
@@ -690,10 +635,10 @@ def cmd_report(args: argparse.Namespace) -> int:
         cv = evals[next(k for k in evals if k[:2] == main_keys[0])]["cv_fde"]
         lines.append(f"Constant-velocity reference (one hypothesis, Kalman filter on the history): FDE {cv.mean():.2f} m, "
                      f"MR@2m {(cv > 2.0).mean():.3f}.")
-    machines = {p.name: run_cpus(p) for p in runs}
+    machines = {p.name: run_machines(p) for p in runs}
     cpus: dict[str, int] = {}
-    for run_machines in machines.values():
-        for cpu in run_machines or ["not recorded"]:
+    for kinds in machines.values():
+        for cpu in kinds or ["not recorded"]:
             cpus[cpu] = cpus.get(cpu, 0) + 1
     lines += ["", "Trained on (runs per CPU model and kernel set, `machine.json`; float results differ between them): " +
               "; ".join(f"{cpu}: {n}" for cpu, n in sorted(cpus.items()))]

@@ -7,7 +7,6 @@ from types import SimpleNamespace
 
 import numpy as np
 import pytest
-import torch
 
 from studies import plan
 from studies import wta as study_wta
@@ -76,12 +75,6 @@ def test_pool_makes_model_overrides_once_per_model_and_hands_them_to_every_run(m
     evals = sorted(Path(c[-1]).name for c in cmds if c[1:4] == ["-m", "studies.wta", "evaluate"])
     assert evals == ["mtr_tiny__awta__s0", "mtr_tiny__wta__s0", "wayformer_tiny__wta__s1"]
     cmds = [c for c in cmds if "train.py" in c]
-    # each launch notes the CPU it trains on (results differ between CPU models)
-    machine = json.loads((tmp_path / "mtr_tiny__wta__s0" / "machine.json").read_text())
-    assert len(machine) == 1 and machine[0]["cpu"] == study_wta.cpu_name() and machine[0]["resumed"] is False
-    # ... and the kernel set: one VM model name can hide CPUs of other generations (AVX2 / AVX512)
-    assert machine[0]["kernels"] == torch.backends.cpu.get_cpu_capability() and machine[0]["torch"] == torch.__version__
-    assert study_wta.run_cpus(tmp_path / "mtr_tiny__wta__s0") == [f"{study_wta.cpu_name()}, {machine[0]['kernels']}"]
     by_dir = {next(a for a in c if a.startswith("hydra.sweep.subdir=")).split("=")[1]: c for c in cmds}
     assert set(by_dir) == {"mtr_tiny__wta__s0", "mtr_tiny__awta__s0", "wayformer_tiny__wta__s1"}
     assert "model.x=mtr_tiny" in by_dir["mtr_tiny__awta__s0"] and "trainer.x=1" in by_dir["mtr_tiny__awta__s0"]
@@ -89,15 +82,6 @@ def test_pool_makes_model_overrides_once_per_model_and_hands_them_to_every_run(m
     # only aWTA gets the temperature schedule
     assert "loss.T0=10.0" in by_dir["mtr_tiny__awta__s0"]
     assert not any(a.startswith("loss.T0") for a in by_dir["mtr_tiny__wta__s0"])
-
-
-def test_run_cpus_names_each_launchs_kernels_and_marks_launches_from_before_they_were_recorded(tmp_path):
-    (tmp_path / "machine.json").write_text(json.dumps([
-        {"started": "2026-12-22T05:15:50+00:00", "resumed": False, "cpu": "AMD EPYC", "cores": 2, "threads": 1},
-        {"started": "2026-12-24T21:00:00+00:00", "resumed": True, "cpu": "AMD EPYC", "kernels": "AVX512",
-         "torch": "2.13.0+cpu", "cores": 2, "threads": 1}]))
-    assert study_wta.run_cpus(tmp_path) == ["AMD EPYC, AVX512", "AMD EPYC, kernels not recorded"]
-    assert study_wta.run_cpus(tmp_path / "missing") == []
 
 
 def test_cross_machine_pairs_names_runs_whose_wta_partner_trained_on_other_kernels(tmp_path):
@@ -113,7 +97,7 @@ def test_cross_machine_pairs_names_runs_whose_wta_partner_trained_on_other_kerne
             launch("m__dac__s1", "AVX512")]  # no plain WTA run of seed 1: nothing to compare it with
     table = {("m", "wta"): [], ("m", "ewta"): [], ("m", "awta"): [], ("m", "wta_late_lr"): [],
              ("m", "awta_late_lr"): [], ("m", "dac"): []}
-    machines = {p.name: study_wta.run_cpus(p) for p in runs}
+    machines = {p.name: study_wta.run_machines(p) for p in runs}
     assert study_wta.cross_machine_pairs(table, machines) == ["m__ewta__s0"]
 
 
@@ -330,10 +314,11 @@ def test_an_unfinished_run_without_its_checkpoint_starts_again_from_clean_files(
     run.mkdir()
     (run / "metrics.json").write_text(json.dumps({"epoch": 3}))
     (run / "history.csv").write_text("epoch,minFDE6\n0,9.0\n")
+    (run / "machine.json").write_text(json.dumps([{"cpu": "elsewhere", "resumed": False}]))
     args = SimpleNamespace(**_args().__dict__, parallel=1, tag="", set=[], schedule="exp", train_scenes=5, val_scenes=2)
     study_wta.launch("wayformer_tiny", "wta", 0, args)
-    assert not (run / "history.csv").exists() and not (run / "metrics.json").exists()
-    assert len(json.loads((run / "machine.json").read_text())) == 1  # only this launch
+    # train.py (mocked here) notes its own launch: the stale one must not stay in front of it
+    assert not any((run / f).exists() for f in ("history.csv", "metrics.json", "machine.json"))
 
 
 def test_committed_reports_name_split_folders_relative_to_the_repository(tmp_path):

@@ -41,6 +41,9 @@ def test_run_folder_metrics_and_checkpoints(trained):
     last = torch.load(ckpts / "last.ckpt", weights_only=True, map_location="cpu")
     assert last["epoch"] == 1 and last["global_step"] == metrics["global_step"]
     assert (run / ".hydra" / "config.yaml").is_file()
+    launches = json.loads((run / "machine.json").read_text())  # which machine: results differ between them
+    assert len(launches) == 1 and launches[0]["resumed"] is False
+    assert launches[0]["kernels"] == torch.backends.cpu.get_cpu_capability()
     # one history row per epoch; the default loss is awta_auto (conf/loss/awta_auto.yaml): T0 measured on the
     # first batches (the hypotheses' mean ADE, metres), then T = T0 * rho^t with t the fractional epoch
     # (batch b of n in epoch e: t = e + b / n), reaching T_end = 0.1 m at half of the 2 epochs (t = 1); the

@@ -2,6 +2,7 @@
 temperature); and everything the module logs reaches the logger."""
 
 import csv
+import json
 from pathlib import Path
 
 import pytest
@@ -25,6 +26,8 @@ def test_resume_matches_uninterrupted_run(tmp_path):
     # resumed in its own folder: its history.csv continues (HistoryLogger), one row per epoch
     resumed = fit(tmp_path, "first", f"loss={loss}", f"ckpt_path={first / 'checkpoints' / 'last.ckpt'}")
     assert resumed == first and [r["epoch"] for r in history(resumed)] == ["0", "1"]
+    launches = json.loads((resumed / "machine.json").read_text())  # one entry per launch
+    assert [e["resumed"] for e in launches] == [False, True]
     assert history(resumed)[0] == history(straight)[0] | {"train_epoch_s": history(resumed)[0]["train_epoch_s"]}
 
     a = torch.load(straight / "checkpoints" / "last.ckpt", weights_only=True)
