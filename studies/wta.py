@@ -823,10 +823,12 @@ def _sensitivity(plt, table, settings, evals, out: Path, refs: dict | None = Non
 
 
 def _fewer_hypotheses(table, settings, out: Path, refs: dict | None = None) -> str:
-    """MTR with 6 queries + aWTA against 64 queries + WTA + NMS (paper Table IV analogue)."""
+    """MTR with 6 queries + aWTA against 64 queries + WTA + NMS (paper Table IV analogue), with the 6-query
+    WTA runs beside them: what NMS over 64 hypotheses adds to WTA, and what aWTA adds without it. The T0 x rho
+    grid (`is_grid`) and the L2 ablation stay in their own tables."""
     keys = [k for k in sorted(table) if k[0].startswith("mtr") and
-            (settings[k]["method"] == "awta" and not is_grid(k[1]) and settings[k]["regression"] == "nll"
-             or k[0].endswith("_nms"))]
+            (k[0].endswith("_nms") or settings[k]["method"] in ("awta", "wta") and not is_grid(k[1])
+             and settings[k]["regression"] == "nll")]
     lines = ["| model | loss | queries | seeds | minADE6 | minFDE6 | MR | brier_minFDE6 | train s / epoch |",
              "|---|---|---|---|---|---|---|---|---|"]
     for k in keys:

@@ -157,6 +157,24 @@ def test_the_grid_heatmap_averages_only_the_seeds_every_cell_has():
     assert study_wta.grid_cells(keys) == [("m", "awta"), ("m", "awta_T2_rho0.7"), ("m", "awta_T2_linear")]
 
 
+def test_fewer_hypotheses_sets_64_queries_with_nms_beside_the_6_query_awta_and_wta_runs(tmp_path):
+    def st(method, queries=6, regression="nll"):
+        return {"method": method, "queries": queries, "regression": regression}
+
+    row = {"minADE6": 1.0, "minFDE6": 3.0, "MR": 0.4, "brier_minFDE6": 3.5, "train_epoch_s": 100.0}
+    settings = {("mtr_tiny", "awta"): st("awta"), ("mtr_tiny", "wta"): st("wta"),
+                ("mtr_tiny", "awta_T2_rho0.7"): st("awta"),  # a grid cell: the sensitivity table's
+                ("mtr_tiny", "wta_l2"): st("wta", regression="l2"),  # the L2 ablation's
+                ("mtr_tiny", "ewta"): st("ewta"), ("wayformer_tiny", "awta"): st("awta"),
+                ("mtr_tiny_nms", "wta_anchor"): st("wta", queries=64)}
+    table = {k: [row, {**row, "minFDE6": 5.0}] for k in settings}
+    lines = study_wta._fewer_hypotheses(table, settings, tmp_path).splitlines()
+    assert [line.split(" | ")[:3] for line in lines[2:]] == [
+        ["| mtr_tiny", "awta", "6"], ["| mtr_tiny", "wta", "6"], ["| mtr_tiny_nms", "wta_anchor", "64"]]
+    assert "| 2 | 1.00 ± 0.00 | 4.00 ± 1.41 | 0.400 ± 0.000 |" in lines[-1]
+    assert (tmp_path / "fewer_hypotheses.md").read_text() == "\n".join(lines) + "\n"
+
+
 def test_the_sensitivity_table_sets_each_schedule_against_wta_on_its_own_seeds():
     st = {"schedule": "exp", "T0": 2.0, "rho": 0.7, "epochs": 30}
     table = {("m", "wta"): [{"seed": s, "minFDE6": f, "MR": 0.5, "eff_hyp": 5.0} for s, f in [(0, 4.0), (1, 6.0), (2, 11.0)]],
