@@ -101,12 +101,13 @@ def set_float_mode(cfg: DictConfig) -> None:
     torch.set_flush_denormal(bool(cfg.get("flush_denormal", True)))
 
 
-def note_machine(run_dir: Path, ckpt_path: str | None) -> None:
-    """Record this launch's machine in ``<run_dir>/machine.json`` (unitraj_awta/machine.py). A resumed run
-    that goes on on another CPU, kernel set, torch or GPU than its earlier launches (those of this folder, or
-    of the checkpoint's run folder when it resumes elsewhere) gets a warning: float results differ between
-    machines, so from there on it will not repeat a run made on one machine bit for bit."""
-    launches = note_launch(run_dir, resumed=bool(ckpt_path))
+def note_machine(run_dir: Path, ckpt_path: str | None, device: torch.device | None = None) -> None:
+    """Record this launch's machine (training on `device`) in ``<run_dir>/machine.json``
+    (unitraj_awta/machine.py). A resumed run that goes on on another CPU, kernel set, torch or GPU than its
+    earlier launches (those of this folder, or of the checkpoint's run folder when it resumes elsewhere) gets
+    a warning: float results differ between machines, so from there on it will not repeat a run made on one
+    machine bit for bit."""
+    launches = note_launch(run_dir, resumed=bool(ckpt_path), device=device)
     if not ckpt_path:
         return
     earlier = launches[:-1] or read_launches(Path(ckpt_path).parent.parent)
@@ -154,7 +155,7 @@ def train(cfg: DictConfig) -> dict:
     resolved = OmegaConf.to_container(cfg, resolve=True)
     if trainer.is_global_zero:  # what this run really used (.hydra/config.yaml keeps the interpolations)
         OmegaConf.save(resolved, run_dir / "resolved_config.yaml")
-        note_machine(run_dir, cfg.get("ckpt_path"))
+        note_machine(run_dir, cfg.get("ckpt_path"), trainer.strategy.root_device)
     for logger in loggers:
         logger.log_hyperparams(resolved)
     try:

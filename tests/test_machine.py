@@ -24,7 +24,10 @@ def test_note_launch_appends_this_machine_and_leaves_no_temporary_file(tmp_path)
     # one VM model name can hide CPUs of other generations: the kernel set is what decides the rounding
     assert last["kernels"] == torch.backends.cpu.get_cpu_capability() and last["torch"] == torch.__version__
     assert last["cpu"] == machine.cpu_name() and last["threads"] == torch.get_num_threads()
-    assert last["gpu"] is None or torch.cuda.is_available()
+    assert last["gpu"] is None  # no device given: a CPU run
+    if torch.cuda.is_available():
+        on_gpu = machine.note_launch(tmp_path, resumed=True, device=torch.device("cuda", 0))[-1]
+        assert on_gpu["gpu"] == torch.cuda.get_device_name(0)
     assert [p.name for p in tmp_path.iterdir()] == [machine.MACHINE_FILE]
 
 

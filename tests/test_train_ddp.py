@@ -88,6 +88,7 @@ def test_two_nodes_one_process_each_metrics_equal_single_process(tmp_path):
         assert p.returncode == 0, out[-3000:] + err[-6000:]
     assert "GLOBAL_RANK: 1, MEMBER: 2/2" in outs[1][1] + outs[1][0]  # rank 1 joined as the second member
     ddp = json.loads((run / "metrics.json").read_text())
+    assert len(json.loads((run / "machine.json").read_text())) == 1  # the launch is noted by rank 0 only
     with initialize_config_dir(str(REPO / "conf"), version_base="1.3"):
         cfg = compose("evaluate", [f"ckpt_path={run / 'checkpoints' / 'last.ckpt'}", "output=null",
                                    "trainer.devices=1", "trainer.accelerator=cpu", "data.val_batch_size=5",

@@ -38,9 +38,10 @@ def cpu_kernels() -> str:
     return str(torch.backends.cpu.get_cpu_capability())
 
 
-def this_machine() -> dict:
-    """This process's machine: CPU, kernel set, torch version, cores, torch threads, GPU (None on CPU)."""
-    gpu = torch.cuda.get_device_name(0) if torch.cuda.is_available() else None
+def this_machine(device: torch.device | None = None) -> dict:
+    """This process's machine: CPU, kernel set, torch version, cores, torch threads, and the GPU's name when
+    `device` (the one the run trains on) is a CUDA device, else None."""
+    gpu = torch.cuda.get_device_name(device) if device is not None and device.type == "cuda" else None
     return {"cpu": cpu_name(), "kernels": cpu_kernels(), "torch": torch.__version__, "cores": os.cpu_count(),
             "threads": torch.get_num_threads(), "gpu": gpu}
 
@@ -55,13 +56,13 @@ def read_launches(run_dir: str | Path) -> list[dict]:
     return [e for e in entries if isinstance(e, dict)] if isinstance(entries, list) else []
 
 
-def note_launch(run_dir: str | Path, resumed: bool) -> list[dict]:
-    """Append this launch to `run_dir`'s `MACHINE_FILE` (written to a temporary name, then renamed) and return
-    all its launches, this one last."""
+def note_launch(run_dir: str | Path, resumed: bool, device: torch.device | None = None) -> list[dict]:
+    """Append this launch (on `device`, see `this_machine`) to `run_dir`'s `MACHINE_FILE` (written to a
+    temporary name, then renamed) and return all its launches, this one last."""
     path = Path(run_dir) / MACHINE_FILE
     entries = read_launches(run_dir)
     entries.append({"started": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
-                    "resumed": resumed, **this_machine()})
+                    "resumed": resumed, **this_machine(device)})
     tmp = path.with_name(path.name + ".tmp")
     tmp.write_text(json.dumps(entries, indent=1) + "\n")
     tmp.replace(path)
