@@ -85,6 +85,7 @@ def run_machines(run_dir: str | Path) -> list[str]:
     """The CPU models a run trained on, each with its kernel set (`"AMD EPYC, AVX512"`; `"..., kernels not
     recorded"` for launches from before the field), sorted; empty for runs without the file."""
     try:
-        return sorted({f"{e['cpu']}, {e.get('kernels') or 'kernels not recorded'}" for e in read_launches(run_dir)})
+        return sorted({f"{e['cpu']}, {e.get('kernels') or 'kernels not recorded'}"
+                       for e in read_launches(run_dir)})
     except KeyError:
         return []
