@@ -100,10 +100,21 @@ def reference_forecasts(cache: str | Path, num_modes: int = NUM_MODES) -> dict[s
     return res
 
 
+SUMMARY_KEYS = ("minADE6", "minFDE6", "MR", "brier_minFDE6", "FDE_missed")
+
+
+def missed_fde(min_fde: np.ndarray, miss: np.ndarray) -> float:
+    """Mean minFDE of the missed samples (nan if none): a mean minFDE can rise while the miss rate falls when
+    each miss is a lost branch, far off, rather than a hypothesis a few metres along the right one."""
+    missed = np.asarray(miss) > 0
+    return float(np.asarray(min_fde)[missed].mean()) if missed.any() else float("nan")
+
+
 def summary(refs: dict[str, dict[str, np.ndarray]]) -> dict[str, dict[str, float]]:
-    """``{name: {"minADE6", "minFDE6", "MR", "brier_minFDE6"}}`` means over the samples."""
+    """``{name: {SUMMARY_KEYS}}``: means over the samples, and the mean minFDE of the missed ones."""
     keys = {"minADE": "minADE6", "minFDE": "minFDE6", "miss": "MR", "brier_minFDE": "brier_minFDE6"}
-    return {name: {new: float(np.nanmean(refs[name][old])) for old, new in keys.items()} for name in REFERENCES}
+    return {name: {**{new: float(np.nanmean(refs[name][old])) for old, new in keys.items()},
+                   "FDE_missed": missed_fde(refs[name]["minFDE"], refs[name]["miss"])} for name in REFERENCES}
 
 
 def attainable_gain(model: float, cv: float, oracle: float) -> float:

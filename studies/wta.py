@@ -31,6 +31,8 @@ Definitions used in the table:
   asks for the right speed profile); per-branch MR uses the generator's branch label (0 = straight,
   the likeliest, ... 3 = U-turn, the rarest); table.json also holds each run's median minFDE6 per branch
   (``medFDE_branch<b>``).
+- minFDE6 of misses (``FDE_missed``, the fewer-hypotheses table): the mean minFDE6 of the missed samples;
+  a run with fewer misses but a higher minFDE6 has lost whole branches where the other is metres off.
 - the gap by branch (`studies/branch_gap.py`): each branch's share of a run's paired minFDE6 gap to its WTA
   partner (`wta_partner`); the shares add up to the gap.
 """
@@ -434,12 +436,14 @@ def epoch_seconds(hist: list[dict]) -> float:
 def summarise(ev: dict) -> dict[str, float]:
     import torch
 
+    from studies.references import missed_fde
     from unitraj_awta.metrics import effective_hypotheses
 
     counts = torch.from_numpy(np.bincount(np.asarray(ev["winner"], np.int64), minlength=6))
     row = {"minADE6": ev["minADE"].mean(), "minFDE6": ev["minFDE"].mean(), "MR": ev["miss"].mean(),
            "brier_minFDE6": ev["brier"].mean(), "eff_hyp": effective_hypotheses(counts),
            "covered": ev["cover"].mean(), "least_won": counts.min() / counts.sum()}
+    row["FDE_missed"] = missed_fde(ev["minFDE"], ev["miss"])
     for b in range(4):
         sel = ev["label"] == b
         row[f"MR_branch{b}"] = ev["miss"][sel].mean() if sel.any() else float("nan")
@@ -505,7 +509,10 @@ def reference_rows(val_dir: str) -> dict[str, dict[str, float]]:
 
     cache = Path(val_dir) / "references.json"
     if cache.is_file() and cache.stat().st_mtime >= (Path(val_dir) / "manifest.json").stat().st_mtime:
-        return json.loads(cache.read_text())
+        rows = json.loads(cache.read_text())
+        # a cache written before a column was added is made again, not shown with that column blank
+        if all(set(references.SUMMARY_KEYS) <= set(row) for row in rows.values()):
+            return rows
     rows = references.summary(references.reference_forecasts(val_dir))
     tmp = cache.with_suffix(".json.tmp")
     tmp.write_text(json.dumps(rows, indent=2) + "\n")
@@ -829,14 +836,14 @@ def _fewer_hypotheses(table, settings, out: Path, refs: dict | None = None) -> s
     keys = [k for k in sorted(table) if k[0].startswith("mtr") and
             (k[0].endswith("_nms") or settings[k]["method"] in ("awta", "wta") and not is_grid(k[1])
              and settings[k]["regression"] == "nll")]
-    lines = ["| model | loss | queries | seeds | minADE6 | minFDE6 | MR | brier_minFDE6 | train s / epoch |",
-             "|---|---|---|---|---|---|---|---|---|"]
+    cols = ["minADE6", "minFDE6", "MR", "FDE_missed", "brier_minFDE6", "train_epoch_s"]
+    lines = ["| model | loss | queries | seeds | minADE6 | minFDE6 | MR | minFDE6 of misses | brier_minFDE6 "
+             "| train s / epoch |", "|---|---|---|---|---|---|---|---|---|---|"]
     for k in keys:
         rows, st = table[k], settings[k]
         lines.append(f"| {k[0]} | {k[1]} | {st['queries']} | {len(rows)} | " +
-                     " | ".join(_fmt([r[c] for r in rows], 3 if c == "MR" else 2)
-                                for c in ("minADE6", "minFDE6", "MR", "brier_minFDE6", "train_epoch_s")) + " |")
-    lines += _reference_lines(refs, ["minADE6", "minFDE6", "MR", "brier_minFDE6", "train_epoch_s"])
+                     " | ".join(_fmt([r[c] for r in rows], 3 if c == "MR" else 2) for c in cols) + " |")
+    lines += _reference_lines(refs, cols)
     text = "\n".join(lines)
     (out / "fewer_hypotheses.md").write_text(text + "\n")
     return text

@@ -47,6 +47,8 @@ def test_summary_counts_hypotheses_and_branches():
     assert row["n_branch3"] == 1
     assert row["medFDE_branch0"] == 1.5 and row["medFDE_branch3"] == 4.0 and math.isnan(row["medFDE_branch2"])
     assert row["least_won"] == 0.0  # modes 3-5 never win
+    assert row["FDE_missed"] == 2.5  # samples 1 and 2 miss, at 2 and 3 m
+    assert math.isnan(study_wta.summarise({**ev, "miss": np.zeros(4)})["FDE_missed"])
     every_mode_wins = {"winner": np.array([0, 1, 2, 3, 4, 5, 5, 5]), "label": np.zeros(8, int),
                        **{k: np.ones(8) for k in ("minFDE", "minADE", "miss", "brier", "cover")}}
     assert study_wta.summarise(every_mode_wins)["least_won"] == pytest.approx(1 / 8)
@@ -161,7 +163,8 @@ def test_fewer_hypotheses_sets_64_queries_with_nms_beside_the_6_query_awta_and_w
     def st(method, queries=6, regression="nll"):
         return {"method": method, "queries": queries, "regression": regression}
 
-    row = {"minADE6": 1.0, "minFDE6": 3.0, "MR": 0.4, "brier_minFDE6": 3.5, "train_epoch_s": 100.0}
+    row = {"minADE6": 1.0, "minFDE6": 3.0, "MR": 0.4, "FDE_missed": 9.0, "brier_minFDE6": 3.5,
+           "train_epoch_s": 100.0}
     settings = {("mtr_tiny", "awta"): st("awta"), ("mtr_tiny", "wta"): st("wta"),
                 ("mtr_tiny", "awta_T2_rho0.7"): st("awta"),  # a grid cell: the sensitivity table's
                 ("mtr_tiny", "wta_l2"): st("wta", regression="l2"),  # the L2 ablation's
@@ -171,7 +174,8 @@ def test_fewer_hypotheses_sets_64_queries_with_nms_beside_the_6_query_awta_and_w
     lines = study_wta._fewer_hypotheses(table, settings, tmp_path).splitlines()
     assert [line.split(" | ")[:3] for line in lines[2:]] == [
         ["| mtr_tiny", "awta", "6"], ["| mtr_tiny", "wta", "6"], ["| mtr_tiny_nms", "wta_anchor", "64"]]
-    assert "| 2 | 1.00 ± 0.00 | 4.00 ± 1.41 | 0.400 ± 0.000 |" in lines[-1]
+    assert "| 2 | 1.00 ± 0.00 | 4.00 ± 1.41 | 0.400 ± 0.000 | 9.00 ± 0.00 | 3.50 ± 0.00 |" in lines[-1]
+    assert lines[0].split(" | ")[7] == "minFDE6 of misses"
     assert (tmp_path / "fewer_hypotheses.md").read_text() == "\n".join(lines) + "\n"
 
 
