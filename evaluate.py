@@ -8,7 +8,6 @@ kept hypotheses with their scores, world-frame copies and labels to an npz (no p
 
 from __future__ import annotations
 
-import json
 import logging
 from pathlib import Path
 
@@ -21,7 +20,8 @@ from omegaconf import DictConfig, OmegaConf
 from data_prep.splits import synthetic_split_maker
 from unitraj_awta.checkpoints import CheckpointError
 from unitraj_awta.config_resolvers import register_resolvers
-from unitraj_awta.data.cache import CacheError
+from unitraj_awta.data.cache import CacheError, write_json_atomic
+from unitraj_awta.machine import this_machine
 from unitraj_awta.module import datamodule_for, load_module
 from unitraj_awta.submission.common import agent_to_world
 
@@ -64,7 +64,9 @@ class PredictionWriter(L.Callback):
         out = {k: np.concatenate([p[k] for p in self.parts]) for k in self.parts[0]}
         path = self.path if trainer.world_size == 1 else self.path.with_suffix(f".rank{trainer.global_rank}.npz")
         path.parent.mkdir(parents=True, exist_ok=True)
-        np.savez(path, **out)
+        tmp = path.with_name(path.name + ".tmp.npz")  # a killed write leaves no half file under the name
+        np.savez(tmp, **out)
+        tmp.replace(path)
         log.info("wrote %d predictions to %s", len(out["probs"]), path)
 
 
@@ -97,9 +99,11 @@ def evaluate(cfg: DictConfig) -> dict[str, float]:
         if cfg.output:
             out = Path(cfg.output)
             out.parent.mkdir(parents=True, exist_ok=True)
+            # the machine too: the same checkpoint scores slightly differently on another kernel set (§7.9)
             record = {**metrics, "ckpt_path": str(cfg.ckpt_path),
-                      "val_dir": str(datamodule.dirs["val"]) if hasattr(datamodule, "dirs") else None}
-            out.write_text(json.dumps(record, indent=2) + "\n")
+                      "val_dir": str(datamodule.dirs["val"]) if hasattr(datamodule, "dirs") else None,
+                      "machine": this_machine(trainer.strategy.root_device)}
+            write_json_atomic(out, record)
             log.info("wrote %s", out)
     return metrics
 

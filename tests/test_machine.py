@@ -42,7 +42,9 @@ def test_read_launches_of_a_missing_or_broken_file_is_empty(tmp_path):
 def test_machine_change_compares_only_the_fields_both_launches_recorded():
     avx512 = _launch(kernels="AVX512", torch="2.13.0+cpu", gpu=None)
     assert machine.machine_change([avx512]) is None
-    assert machine.machine_change([avx512, dict(avx512, started="later", resumed=True, threads=2)]) is None
+    assert machine.machine_change([avx512, dict(avx512, started="later", resumed=True)]) is None
+    # torch's sums are split over its threads: another thread count rounds differently
+    assert machine.machine_change([avx512, dict(avx512, threads=2)]) == "threads 1 -> 2"
     assert machine.machine_change([avx512, dict(avx512, kernels="AVX2")]) == "kernels 'AVX512' -> 'AVX2'"
     # a launch from before the kernel set was recorded cannot be told apart on it
     assert machine.machine_change([_launch(), avx512]) is None

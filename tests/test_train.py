@@ -10,6 +10,7 @@ from hydra import compose, initialize_config_dir
 
 from tests.helpers.train_runs import REPO, TINY, run_script
 from unitraj_awta.geometry import to_world
+from unitraj_awta.machine import cpu_kernels
 
 # end-to-end runs of train.py: among the longest of the suite (--durations); CI runs them
 pytestmark = pytest.mark.slow
@@ -77,6 +78,8 @@ def test_evaluate_reproduces_the_final_validation(trained, tmp_path):
     for key in ("minADE6", "minFDE6", "miss_rate", "brier_minFDE6", "wADE6", "count"):
         assert got[key] == pytest.approx(final[key], rel=1e-9), key
     assert got["object_type/VEHICLE/count"] == got["count"]
+    assert got["machine"]["kernels"] == cpu_kernels() and got["machine"]["gpu"] is None
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["eval.json", "preds.npz"]  # no temporary left
     assert sum(v for k, v in got.items() if k.startswith("trajectory_type/") and k.endswith("/count")) == got["count"]
     assert sum(v for k, v in got.items() if k.startswith("kalman/") and k.endswith("/count")) == got["count"]
     with np.load(preds, allow_pickle=False) as f:

@@ -3,7 +3,8 @@
 Float results of one config and one seed are the same only on one kind of CPU: cloud VMs often report one
 model name ("AMD EPYC") for CPUs of different generations, and torch's kernels for AVX2 and AVX512 round
 differently, so two runs of a seed on two kernel sets drift apart as far as two seeds do (docs/method.md
-§7.9). Each entry therefore names the CPU, torch's kernel set and version, and the GPU when one is used.
+§7.9). Each entry therefore names the CPU, torch's kernel set and version, its thread count, and the GPU
+when one is used.
 """
 
 from __future__ import annotations
@@ -18,8 +19,9 @@ import torch
 
 MACHINE_FILE = "machine.json"
 
-#: the fields two launches must share for their float results to be comparable bit for bit
-SAME_NUMBERS = ("cpu", "kernels", "torch", "gpu")
+#: the fields two launches must share for their float results to be comparable bit for bit (the thread count
+#: too: torch splits its sums over the threads, so one sum of 64 x 256 rows rounds differently on 1 and 2)
+SAME_NUMBERS = ("cpu", "kernels", "torch", "threads", "gpu")
 
 
 def cpu_name() -> str:
