@@ -37,7 +37,7 @@ import torch.nn.functional as F
 
 from unitraj_awta.data.batch import random_batch
 from unitraj_awta.losses import AnnealedWTA, MultiHypothesisLoss, Progress, native
-from unitraj_awta.machine import cpu_name as cpu_model
+from unitraj_awta.machine import cpu_name
 from unitraj_awta.models.prediction import Prediction
 from unitraj_awta.module import loss_inputs
 
@@ -255,7 +255,7 @@ def main(argv: list[str] | None = None) -> None:
         torch.set_num_threads(saved)
     with open("/proc/loadavg") as f:
         load = f.read().split()[:3]
-    meta = {"command": "python -m benchmarks.bench_losses", "date": time.strftime("%Y-%m-%d"), "cpu": cpu_model(),
+    meta = {"command": "python -m benchmarks.bench_losses", "date": time.strftime("%Y-%m-%d"), "cpu": cpu_name(),
             "logical_cpus": os.cpu_count(), "torch": torch.__version__, "repeats": args.repeats,
             "native_kernel": native.library(torch.float32) is not None, "load_average_after": load,
             "copy_GBps": bandwidths,
