@@ -8,8 +8,9 @@ Rows per run: every query (``all``, the best any selection of them could do), th
 point nearest the true endpoint alone (``nearest anchor``, the one the anchor assignment trains on the
 sample), the 6 highest scores (``top 6``) and NMS on endpoints at each threshold (``nms <t> m``, 2.5 m
 being MTR's). The header line gives the median distance from each intention point to its nearest
-neighbour and how often the nearest-anchor query is among the 6 highest scores: an NMS threshold well
-below that spacing suppresses nothing, and NMS then keeps the top 6.
+neighbour and how often the nearest-anchor query is among the 6 highest scores. The spacing is a guide to
+the threshold's scale, not a bound: predicted endpoints move off their anchors, so NMS below the spacing
+still suppresses some modes (compare its rows with ``top 6``).
 """
 
 from __future__ import annotations
