@@ -58,7 +58,7 @@ bench-gpu: install ## on a GPU machine: bf16 step of the paper-size models and t
 	$(BIN)/python -m benchmarks.performance_report
 
 # The WTA-family study (issue 13 budget; run list and CPU cost: studies/plan.py, studies/wta.py):
-# 102 runs, ~74 CPU-hours in all on a 2-core machine (~37 hours wall, 2 runs at a time), resumable. `study-report`
+# 102 runs, 70.6 CPU-hours measured on 2-core AMD EPYC VMs (~36 hours wall, 2 runs at a time), resumable. `study-report`
 # rebuilds docs/study from the finished runs' committed eval.npz (per-sample validation results written when a
 # run ends), so it runs on any clone.
 study: install ## the WTA-family study, every run of studies/plan.py (resumable), then its report

@@ -15,7 +15,8 @@ is the table's aWTA run) ~12, MTR-tiny with its lr decay after aWTA's split (WTA
 MTR-tiny aWTA from T0 = 2 m (rho 0.834, 3 seeds) ~3, the L2 ablation ~3, MTR-tiny 64 queries + NMS ~7 (250-300
 s an epoch, ~2.3 CPU-hours a run: 64 queries through the decoder), MTR-tiny with learned query content (WTA +
 aWTA from T0 = 2 m x 3 seeds) ~7: 102 runs, ~74 CPU-hours in all (~37 hours of wall time on 2 cores; measured
-2026-12-24 over the 80 runs done: 0.51 / 1.12 / 0.21 CPU-hour a run of the three models). A run must finish on
+2026-12-24 over the 80 runs done: 0.51 / 1.12 / 0.21 CPU-hour a run of the three models). Measured when the
+plan was complete (2026-12-25): 70.6 CPU-hours, the sum of the 102 runs' training epochs. A run must finish on
 the machine it started on: checkpoints are not committed, so a run killed at the end of a sitting starts again
 in the next one.
 """
