@@ -18,6 +18,7 @@ import torch
 from omegaconf import DictConfig, OmegaConf
 
 from data_prep.splits import synthetic_split_maker
+from unitraj_awta.atomic_io import write_npz_atomic
 from unitraj_awta.checkpoints import CheckpointError
 from unitraj_awta.config_resolvers import register_resolvers
 from unitraj_awta.data.cache import CacheError, write_json_atomic
@@ -64,9 +65,7 @@ class PredictionWriter(L.Callback):
         out = {k: np.concatenate([p[k] for p in self.parts]) for k in self.parts[0]}
         path = self.path if trainer.world_size == 1 else self.path.with_suffix(f".rank{trainer.global_rank}.npz")
         path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_name(path.name + ".tmp.npz")  # a killed write leaves no half file under the name
-        np.savez(tmp, **out)
-        tmp.replace(path)
+        write_npz_atomic(path, **out)  # a killed write leaves no half file under the name
         log.info("wrote %d predictions to %s", len(out["probs"]), path)
 
 

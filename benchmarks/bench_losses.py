@@ -26,7 +26,6 @@ ours against the official aWTA (value and gradients) are in the table: the same 
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import statistics
 import time
@@ -35,6 +34,7 @@ from pathlib import Path
 import torch
 import torch.nn.functional as F
 
+from unitraj_awta.atomic_io import write_json_atomic
 from unitraj_awta.data.batch import random_batch
 from unitraj_awta.losses import AnnealedWTA, MultiHypothesisLoss, Progress, native
 from unitraj_awta.machine import cpu_name
@@ -262,9 +262,7 @@ def main(argv: list[str] | None = None) -> None:
             "statistic": "median over alternating runs of forward+backward; wall ms decides the ratios"}
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.with_suffix(".json.tmp")
-    tmp.write_text(json.dumps({"meta": meta, "rows": rows}, indent=2) + "\n")
-    tmp.replace(out)
+    write_json_atomic(out, {"meta": meta, "rows": rows})
     print(f"CPU: {meta['cpu']} ({meta['logical_cpus']} logical), torch {meta['torch']}, native kernel: "
           f"{meta['native_kernel']}, median of {args.repeats} alternating runs, load average after {load}\n")
     print("| case | K | threads | ours ms | official aWTA ms | official WTA path ms | vs official aWTA "

@@ -17,13 +17,13 @@ from __future__ import annotations
 
 import argparse
 import datetime as dt
-import json
 import os
 import tempfile
 import time
 from pathlib import Path
 
 from benchmarks.bench_models import matmul_peak
+from unitraj_awta.atomic_io import write_json_atomic
 from unitraj_awta.machine import cpu_kernels, cpu_name
 
 OUT = Path(__file__).parent / "results" / "bench_train_speed.json"
@@ -115,9 +115,7 @@ def main(argv: list[str] | None = None) -> int:
            "kernels": cpu_kernels(), "threads": args.threads, "load_avg": os.getloadavg(),
            "matmul_peak_flop_per_cpu_s": peak, "rows": rows}
     OUT.parent.mkdir(parents=True, exist_ok=True)
-    tmp_out = OUT.with_suffix(".json.tmp")
-    tmp_out.write_text(json.dumps(out, indent=1))
-    tmp_out.replace(OUT)
+    write_json_atomic(OUT, out, indent=1)
     return 0
 
 

@@ -22,7 +22,6 @@ from __future__ import annotations
 
 import argparse
 import contextlib
-import json
 import os
 import resource
 import statistics
@@ -34,6 +33,7 @@ import torch
 
 from benchmarks import bench_losses
 from benchmarks.bench_models import DATA, SIZES, build_model
+from unitraj_awta.atomic_io import write_json_atomic
 from unitraj_awta.machine import cpu_name
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -194,9 +194,7 @@ def main(argv: list[str] | None = None) -> int:
     if out:
         path = Path(out)
         path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_suffix(path.suffix + ".tmp")
-        tmp.write_text(json.dumps(doc, indent=2) + "\n")
-        tmp.replace(path)
+        write_json_atomic(path, doc)
     print(f"{gpu}, torch {torch.__version__}{' (smoke run: not a measurement)' if args.smoke else ''}\n")
     print("| config | batch | dtype | step ms | samples/s/GPU | peak memory (GB) | vs paper MTR (750/s) |")
     print("|---|---|---|---|---|---|---|")

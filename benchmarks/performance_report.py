@@ -17,6 +17,8 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
+from unitraj_awta.atomic_io import write_text_atomic
+
 ROOT = Path(__file__).resolve().parents[1]
 
 
@@ -212,9 +214,7 @@ def main(argv: list[str] | None = None) -> int:
             + build(Path(args.results)))
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.with_suffix(out.suffix + ".tmp")
-    tmp.write_text(text)
-    tmp.replace(out)
+    write_text_atomic(out, text)
     print(text)
     return 0
 

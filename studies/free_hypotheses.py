@@ -25,6 +25,8 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from unitraj_awta.atomic_io import replacing
+
 ROOT = Path(__file__).resolve().parents[1]
 VAL_SEED = 1_000_003  # the validation seed of the default synthetic split (seed 0)
 SPLIT_FRACTION = 0.1  # hypotheses have split once their spread is this fraction of the futures'
@@ -239,10 +241,9 @@ def figure(res: dict, path: Path, sample: int | None = None) -> None:
     ax.legend(fontsize=8)
     ax.set_title("distortion as the temperature falls", fontsize=10)
     fig.tight_layout()
-    tmp = path.with_name(path.stem + ".tmp.png")
-    fig.savefig(tmp, dpi=100)
+    with replacing(path) as f:
+        fig.savefig(f, format="png", dpi=100)
     plt.close(fig)
-    tmp.replace(path)
 
 
 def main(argv: list[str] | None = None) -> int:

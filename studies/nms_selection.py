@@ -106,13 +106,15 @@ def selection_rows(name: str, path, module, samples: int, thresholds=THRESHOLDS)
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(add_help=False)
-    ap.add_argument("--thresholds", type=float, nargs="+", default=list(THRESHOLDS))
-    known, rest = ap.parse_known_args(argv)
+    options = argparse.ArgumentParser(add_help=False)
+    options.add_argument("--thresholds", type=float, nargs="+", default=list(THRESHOLDS),
+                         help="NMS distances on the endpoints, in metres (default: %(default)s)")
+    known, _ = options.parse_known_args(argv)
     return wta.probe_runs(__doc__ or "", "validation samples, the first in cache order",
                           "| run | selection | minFDE6 | MR |\n|---|---|---|---|",
                           lambda name, path, module, samples: selection_rows(name, path, module, samples,
-                                                                             tuple(known.thresholds)), rest)
+                                                                             tuple(known.thresholds)), argv,
+                          options)
 
 
 if __name__ == "__main__":

@@ -18,7 +18,6 @@ Every row is scored by the project's own metrics (`forecasting_metrics`) on the 
 from __future__ import annotations
 
 import argparse
-import json
 import re
 import sys
 from functools import lru_cache
@@ -28,6 +27,7 @@ import numpy as np
 import torch
 
 from data_prep.synthetic import DT, Futures, scene_futures
+from unitraj_awta.atomic_io import write_json_atomic
 from unitraj_awta.data.cache import CacheReader
 from unitraj_awta.geometry import last_valid_index, to_agent_frame
 from unitraj_awta.metrics import forecasting_metrics
@@ -133,10 +133,7 @@ def main(argv: list[str] | None = None) -> int:
     for name, row in rows.items():
         print(f"{name:18s} " + "  ".join(f"{k} {v:.3f}" for k, v in row.items()))
     if args.json:
-        path = Path(args.json)
-        tmp = path.with_suffix(path.suffix + ".tmp")
-        tmp.write_text(json.dumps(rows, indent=2) + "\n")
-        tmp.replace(path)
+        write_json_atomic(args.json, rows)
     return 0
 
 

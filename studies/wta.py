@@ -52,6 +52,7 @@ from pathlib import Path
 import numpy as np
 
 from studies import branch_gap
+from unitraj_awta.atomic_io import write_json_atomic, write_npz_atomic, write_text_atomic
 from unitraj_awta.machine import MACHINE_FILE, run_machines
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -300,18 +301,15 @@ def _ensure_split(path: Path, run_cfg=None) -> None:
         ensure_synthetic_splits(OmegaConf.to_container(cfg, resolve=True))
 
 
-def _atomic_savez(path: Path, **arrays) -> None:
-    tmp = path.with_name(path.name + ".tmp.npz")  # np.savez appends .npz to names without it
-    np.savez_compressed(tmp, **arrays)
-    tmp.replace(path)
-
-
-def probe_runs(doc: str, samples_help: str, header: str, rows, argv: list[str] | None) -> int:
+def probe_runs(doc: str, samples_help: str, header: str, rows, argv: list[str] | None,
+               options: argparse.ArgumentParser | None = None) -> int:
     """The command line of a probe of finished runs' local ``checkpoints/last.ckpt`` (`train_fit`,
-    `layer_errors`): prints the markdown `header`, then the lines of ``rows(name, path, module, samples)``
-    for each run folder named in `argv`; 1, with the reason, when a run lacks its checkpoint (checkpoints
-    are not committed) or `rows` refuses it (ValueError)."""
-    ap = argparse.ArgumentParser(description=doc, formatter_class=argparse.RawDescriptionHelpFormatter)
+    `layer_errors`, `nms_selection`): prints the markdown `header`, then the lines of ``rows(name, path,
+    module, samples)`` for each run folder named in `argv`; 1, with the reason, when a run lacks its
+    checkpoint (checkpoints are not committed) or `rows` refuses it (ValueError). `options` (a parser made
+    with ``add_help=False``) holds a probe's own options: they are accepted and listed in ``--help``."""
+    ap = argparse.ArgumentParser(description=doc, formatter_class=argparse.RawDescriptionHelpFormatter,
+                                 parents=[options] if options is not None else [])
     ap.add_argument("runs", nargs="+", help="run folder names under studies/results/wta")
     ap.add_argument("--samples", type=int, default=1024, help=samples_help)
     args = ap.parse_args(argv)
@@ -404,7 +402,7 @@ def evaluate_run(path: Path) -> dict:
     out["shown"] = shown
     out["shown_trajs"] = torch.cat(trajs_all).numpy()[shown].astype(np.float32)
     out["shown_probs"] = torch.cat(probs_all).numpy()[shown].astype(np.float32)
-    _atomic_savez(path / EVAL_FILE, **out)
+    write_npz_atomic(path / EVAL_FILE, compressed=True, **out)
     return out
 
 
@@ -514,9 +512,7 @@ def reference_rows(val_dir: str) -> dict[str, dict[str, float]]:
         if all(set(references.SUMMARY_KEYS) <= set(row) for row in rows.values()):
             return rows
     rows = references.summary(references.reference_forecasts(val_dir))
-    tmp = cache.with_suffix(".json.tmp")
-    tmp.write_text(json.dumps(rows, indent=2) + "\n")
-    tmp.replace(cache)
+    write_json_atomic(cache, rows)  # unsorted: the rows' order is the table's
     return rows
 
 
@@ -701,9 +697,7 @@ def fill_blocks(path: Path, blocks: dict[str, str]) -> None:
         i, j = doc.find(start), doc.find(end)
         if i >= 0 and j > i:
             doc = doc[:i + len(start)] + "\n" + body.strip() + "\n" + doc[j:]
-    tmp = path.with_suffix(path.suffix + ".tmp")
-    tmp.write_text(doc)
-    tmp.replace(path)
+    write_text_atomic(path, doc)
 
 
 def grid_seeds(table: dict, keys: list[tuple[str, str]]) -> set[int]:

@@ -46,7 +46,7 @@ def test_computed_once_stored_beside_the_cache_then_reused(cache, monkeypatch, c
     ends, types = endpoints_from_cache(cache)
     np.testing.assert_array_equal(points["VEHICLE"], ip.compute_intention_points(ends, types, 64, seed=0)["VEHICLE"])
     assert ip.load_intention_meta(path)["k"] == 64
-    assert not list(cache.parent.glob(".*tmp*"))  # no temporary file left behind
+    assert not list(cache.parent.glob("*.tmp-*"))  # no temporary file left behind
 
     caplog.clear()
     monkeypatch.setattr(ip, "compute_intention_points", no_kmeans)

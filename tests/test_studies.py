@@ -10,6 +10,7 @@ import pytest
 
 from studies import plan
 from studies import wta as study_wta
+from unitraj_awta.atomic_io import write_npz_atomic
 
 
 def _args(**kw):
@@ -277,8 +278,8 @@ def _committed_run(run, loss: str, split: str, minfde, labels):
     (run / "metrics.json").write_text(json.dumps({"epoch": 1, "minFDE6": float(np.mean(minfde))}))
     (run / "history.csv").write_text("epoch,minADE6,minFDE6,eff_hyp,temperature\n0,3.0,9.0,1.0,10.0\n1,2.0,5.0,4.5,8.34\n")
     n = len(minfde)
-    study_wta._atomic_savez(
-        run / study_wta.EVAL_FILE, minFDE=np.array(minfde, np.float32), minADE=np.ones(n, np.float32),
+    write_npz_atomic(
+        run / study_wta.EVAL_FILE, compressed=True, minFDE=np.array(minfde, np.float32), minADE=np.ones(n, np.float32),
         miss=np.array([f > 2 for f in minfde], np.float32), brier=np.array(minfde, np.float32) + 0.5,
         winner=np.arange(n, dtype=np.int8) % 6, cover=np.ones(n, np.float32), label=np.array(labels, np.int8),
         index=np.arange(n, dtype=np.int32), cv_fde=np.full(n, 20.0, np.float32), shown=np.arange(2, dtype=np.int32),

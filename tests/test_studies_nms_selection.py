@@ -1,5 +1,7 @@
 """The NMS-selection probe of the 64-query baseline: which of its hypotheses each selection keeps."""
 
+from types import SimpleNamespace
+
 import pytest
 import torch
 
@@ -53,3 +55,23 @@ def test_anchor_spacing_is_the_median_nearest_neighbour_distance():
     grid = torch.tensor([[0.0, 0.0], [3.0, 0.0], [13.0, 0.0], [13.0, 5.0]])  # nearest: 3, 3, 5, 5
     assert anchor_spacing(grid) == pytest.approx(3.0)  # torch's median of an even count is the lower one
     assert anchor_spacing(grid[None].expand(2, -1, -1)) == pytest.approx(3.0)
+
+
+def test_command_line_passes_thresholds_and_lists_them_in_help(tmp_path, monkeypatch, capsys):
+    import unitraj_awta.module as module_mod
+    from studies import nms_selection, wta
+
+    monkeypatch.setattr(wta, "RESULTS", tmp_path)
+    (tmp_path / "mtr_tiny_nms__wta_anchor__s0" / "checkpoints").mkdir(parents=True)
+    (tmp_path / "mtr_tiny_nms__wta_anchor__s0" / "checkpoints" / "last.ckpt").write_bytes(b"")
+    monkeypatch.setattr(module_mod, "load_module", lambda ckpt: SimpleNamespace(eval=lambda: "module"))
+    seen = []
+    monkeypatch.setattr(nms_selection, "selection_rows",
+                        lambda *a: seen.append(a) or [f"| {a[0]} | nms 3 m | 1.00 | 0.100 |"])
+    assert nms_selection.main(["mtr_tiny_nms__wta_anchor__s0", "--thresholds", "3", "7", "--samples", "5"]) == 0
+    (name, _path, module, samples, thresholds), = seen
+    assert (name, module, samples, thresholds) == ("mtr_tiny_nms__wta_anchor__s0", "module", 5, (3.0, 7.0))
+    assert capsys.readouterr().out.endswith("| mtr_tiny_nms__wta_anchor__s0 | nms 3 m | 1.00 | 0.100 |\n")
+    with pytest.raises(SystemExit):
+        nms_selection.main(["--help"])
+    assert "--thresholds" in capsys.readouterr().out

@@ -17,6 +17,8 @@ from typing import Any
 import torch
 from lightning.pytorch.callbacks import ModelCheckpoint
 
+from unitraj_awta.atomic_io import write_text_atomic
+
 #: no trained weight or buffer of these models comes near this; a flipped exponent bit does (1e36)
 MAX_ABS_WEIGHT = 1.0e12
 SUFFIX = ".sha256"
@@ -41,9 +43,7 @@ def checksum_path(path: str | os.PathLike) -> Path:
 def write_checksum(path: str | os.PathLike) -> Path:
     """Write `<path>.sha256` ("<hex>  <name>", as sha256sum does) atomically."""
     out = checksum_path(path)
-    tmp = out.with_name(out.name + ".tmp")
-    tmp.write_text(f"{sha256_of(path)}  {Path(path).name}\n")
-    os.replace(tmp, out)
+    write_text_atomic(out, f"{sha256_of(path)}  {Path(path).name}\n")
     return out
 
 

@@ -17,6 +17,8 @@ from pathlib import Path
 
 import torch
 
+from unitraj_awta.atomic_io import write_json_atomic
+
 MACHINE_FILE = "machine.json"
 
 #: the fields two launches must share for their float results to be comparable bit for bit (the thread count
@@ -65,9 +67,7 @@ def note_launch(run_dir: str | Path, resumed: bool, device: torch.device | None 
     entries = read_launches(run_dir)
     entries.append({"started": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
                     "resumed": resumed, **this_machine(device)})
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(json.dumps(entries, indent=1) + "\n")
-    tmp.replace(path)
+    write_json_atomic(path, entries, indent=1)
     return entries
 
 

@@ -11,7 +11,6 @@ resumed run is exact; the method reports them and this module logs whatever it r
 from __future__ import annotations
 
 import dataclasses
-import json
 import math
 import random
 import time
@@ -29,6 +28,7 @@ from omegaconf import DictConfig, OmegaConf
 from torch.utils.data import DistributedSampler, RandomSampler
 from torchmetrics import MeanMetric, Metric
 
+from unitraj_awta.atomic_io import write_json_atomic
 from unitraj_awta.checkpoints import verify_checkpoint
 from unitraj_awta.config_checks import check_module_config
 from unitraj_awta.data.batch import Batch
@@ -361,6 +361,4 @@ class MetricsFileWriter(L.Callback):
         metrics = {k: v for k, v in last.items() if "/" not in k}
         record = {**metrics, "epoch": int(trainer.current_epoch), "global_step": int(trainer.global_step)}
         self.run_dir.mkdir(parents=True, exist_ok=True)
-        tmp = self.run_dir / (self.filename + ".tmp")
-        tmp.write_text(json.dumps(record, indent=2, sort_keys=True) + "\n")
-        tmp.replace(self.run_dir / self.filename)
+        write_json_atomic(self.run_dir / self.filename, record, sort_keys=True)

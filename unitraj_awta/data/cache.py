@@ -31,13 +31,14 @@ from __future__ import annotations
 import json
 import os
 import shutil
-import socket
 from bisect import bisect_right
 from pathlib import Path
 from typing import Any, NamedTuple
 
 import numpy as np
 
+from unitraj_awta import atomic_io
+from unitraj_awta.atomic_io import tmp_suffix
 from unitraj_awta.data.cache_columns import COLUMNS, ZColumn, columns_spec, write_zcolumn
 from unitraj_awta.data.map_segments import MapSegments, gather_segments, map_to_agent_frame
 from unitraj_awta.data.samples import Sample, SampleConfig
@@ -62,24 +63,12 @@ def shard_name(index: int) -> str:
     return f"shard_{index:05d}"
 
 
-def tmp_suffix() -> str:
-    """`.tmp-<host>-<pid>`: unique across the machines writing into one shared output."""
-    host = "".join(c for c in socket.gethostname().split(".")[0] if c.isalnum() or c == "-") or "host"
-    return f".tmp-{host}-{os.getpid()}"
-
-
 def write_json_atomic(path: Path, obj: dict) -> None:
-    """Write `obj` as JSON under a temporary name, then rename; a failed write (disk full) leaves
-    nothing behind and raises `CacheError` naming the file."""
-    tmp = path.with_name(path.name + tmp_suffix())
+    """Write `obj` as JSON (sorted keys) under a temporary name, then rename; a failed write (disk full)
+    leaves nothing behind and raises `CacheError` naming the file."""
     try:
-        with open(tmp, "w") as f:
-            json.dump(obj, f, indent=2, sort_keys=True)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
+        atomic_io.write_json_atomic(path, obj, sort_keys=True)
     except OSError as e:
-        tmp.unlink(missing_ok=True)
         raise CacheError(f"{path}: cannot write: {e.strerror or e}") from e
 
 

@@ -18,6 +18,7 @@ from typing import Any
 import numpy as np
 import torch
 
+from unitraj_awta.atomic_io import write_npz_atomic
 from unitraj_awta.scene import ObjectType
 
 OBJECT_TYPE_NAMES = ("VEHICLE", "PEDESTRIAN", "CYCLIST")
@@ -81,21 +82,13 @@ def derive_six(points64: np.ndarray) -> np.ndarray:
 
 
 def save_intention_points(path: str | os.PathLike, points: dict[str, np.ndarray], meta: dict | None = None) -> None:
-    """Write {type name: [k, 2]} (and `meta`, JSON-able) as an npz at exactly `path`, atomically: a
-    temporary file in the same folder, renamed when complete (np.savez would append ".npz" to a name)."""
+    """Write {type name: [k, 2]} (and `meta`, JSON-able) as an npz at exactly `path`, atomically
+    (`write_npz_atomic`)."""
     path = Path(path)
     arrays: dict[str, Any] = {name: np.asarray(p, dtype=np.float32) for name, p in points.items()}
     if meta is not None:
         arrays[META_KEY] = np.array(json.dumps(meta, sort_keys=True))  # a unicode array: no pickle
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    try:
-        with open(tmp, "wb") as f:
-            np.savez(f, **arrays)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    finally:
-        tmp.unlink(missing_ok=True)
+    write_npz_atomic(path, **arrays)
 
 
 def _check_file(path: str | os.PathLike) -> None:
