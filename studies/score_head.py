@@ -25,7 +25,6 @@ import torch
 
 from studies import wta
 from studies.references import sample_futures
-from unitraj_awta.geometry import last_valid_index
 
 Tensor = torch.Tensor
 
@@ -69,14 +68,9 @@ def ranking_stats(logits: Tensor, bayes: Tensor, true_anchor: Tensor, top: int =
             "ce": torch.nn.functional.cross_entropy(logits.float(), true_anchor, reduction="none")}
 
 
-def split_stats(module, dataset, samples: int, loader_kw: dict) -> tuple[dict[str, float], int]:
-    """`ranking_stats` means over the first `samples` of `dataset` (a `SampleDataset` of synthetic scenes),
-    and the number of queries K."""
-    from torch.utils.data import DataLoader, Subset
-
-    reader = dataset.reader
-    loader = DataLoader(Subset(dataset, range(min(samples, len(dataset)))), batch_size=64, shuffle=False,
-                        **loader_kw)
+def split_stats(module, loader) -> tuple[dict[str, float], int]:
+    """`ranking_stats` means over `loader`'s batches (of synthetic scenes: their futures come from the
+    generator by scenario id), and the number of queries K."""
     parts: list[dict[str, Tensor]] = []
     for batch in loader:
         with torch.no_grad():
@@ -85,13 +79,13 @@ def split_stats(module, dataset, samples: int, loader_kw: dict) -> tuple[dict[st
             raise ValueError("the score-head probe needs a model with intention points (model=mtr_tiny_nms)")
         B, K = pred.logits.shape
         anchors = pred.anchors[..., 0:2].float().expand(B, K, 2).numpy()
+        ends = batch.target[torch.arange(B), batch.target_final_idx, 0:2].numpy()  # [B, 2] true endpoints
         bayes, true = np.zeros((B, K)), np.zeros(B, np.int64)
         for b in range(B):
-            s = reader[int(batch.sample_index[b])]
-            alts, prob = sample_futures(s.scenario_id, s.track_id, s.origin, reader.config.future_len)
-            last = int(last_valid_index(s.target_mask))
-            bayes[b] = bayes_anchor_probs(alts[:, last], prob, anchors[b])
-            true[b] = nearest_anchor(np.asarray(s.target[last, 0:2]), anchors[b])
+            alts, prob = sample_futures(batch.scenario_id[b], batch.track_id[b], batch.origin[b].numpy(),
+                                        batch.target.shape[1])
+            bayes[b] = bayes_anchor_probs(alts[:, int(batch.target_final_idx[b])], prob, anchors[b])
+            true[b] = nearest_anchor(ends[b], anchors[b])
         parts.append(ranking_stats(pred.logits, torch.from_numpy(bayes), torch.from_numpy(true)))
     return {k: float(torch.cat([p[k] for p in parts]).float().mean()) for k in parts[0]}, K
 
@@ -101,7 +95,7 @@ def head_rows(name: str, path, module, samples: int) -> list[str]:
     dm = wta.val_datamodule(path, val_batch_size=64)
     lines = []
     for split in ("train", "val"):
-        st, K = split_stats(module, dm.dataset(split), samples, dm.loader_kw)
+        st, K = split_stats(module, wta.in_order_loader(dm, split, samples))
         lines.append(f"| {name} | {split} | {st['head_top1']:.3f} | {st['bayes_top1']:.3f} | {st['head_topk']:.3f} "
                      f"| {st['bayes_topk']:.3f} | {st['overlap']:.3f} | {st['ce']:.2f} (uniform {math.log(K):.2f}) |")
     return lines

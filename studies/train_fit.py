@@ -27,12 +27,8 @@ def split_metrics(module, loader) -> dict[str, float]:
 
 def fit_rows(name: str, path, module, samples: int) -> list[str]:
     """The table line of one run: its first `samples` training samples beside its validation split."""
-    from torch.utils.data import DataLoader, Subset
-
     dm = wta.val_datamodule(path, val_batch_size=64)
-    train = dm.dataset("train")
-    loader = DataLoader(Subset(train, range(min(samples, len(train)))), batch_size=64, shuffle=False, **dm.loader_kw)
-    fit = split_metrics(module, loader)
+    fit = split_metrics(module, wta.in_order_loader(dm, "train", samples))
     val = wta.summarise(wta.evaluate_run(path))
     return [f"| {name} | {fit['minFDE6']:.2f} | {fit['MR']:.3f} | {val['minFDE6']:.2f} | {val['MR']:.3f} |"]
 

@@ -290,6 +290,16 @@ def val_datamodule(path: Path, **overrides):
     return dm
 
 
+def in_order_loader(dm, split: str, samples: int):
+    """The first `samples` of `dm`'s `split` in cache order (no shuffling, so every run of a probe sees the
+    same ones), batches of 64."""
+    from torch.utils.data import DataLoader, Subset
+
+    dataset = dm.dataset(split)
+    return DataLoader(Subset(dataset, range(min(samples, len(dataset)))), batch_size=64, shuffle=False,
+                      **dm.loader_kw)
+
+
 def _ensure_split(path: Path, run_cfg=None) -> None:
     """The synthetic splits a run trained on, made here if this machine lacks them (same seed, same scenes)."""
     from omegaconf import OmegaConf

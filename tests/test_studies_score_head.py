@@ -53,23 +53,19 @@ def test_split_stats_finds_each_samples_futures_and_true_anchor():
     alts = to_agent_frame(fut.xy, origin)
     J = len(alts)
     anchors = np.concatenate([alts[:, -1], [[500.0, 500.0], [-500.0, 500.0]]])  # one per future + 2 far
-    samples = []
-    for j in (0, J - 1):  # two samples whose true futures are the first and the last possible one
-        target = np.zeros((T, 4), np.float32)
-        target[:, 0:2] = alts[j]
-        samples.append(SimpleNamespace(scenario_id="synthetic-0-3", track_id=track, origin=origin,
-                                       target=target, target_mask=np.ones(T, bool)))
-    reader = type("Reader", (list,), {"config": SimpleNamespace(future_len=T)})(samples)  # reader[i] -> sample
-    dataset = type("Dataset", (), {"reader": reader, "__len__": lambda self: 2, "__getitem__": lambda self, i: i})()
-    loader_kw = {"collate_fn": lambda idx: SimpleNamespace(sample_index=torch.tensor(idx))}
-    true = torch.tensor([0, J - 1])
+    true = torch.tensor([0, J - 1])  # two samples whose true futures are the first and the last possible one
+    target = torch.zeros(2, T, 4)
+    target[:, :, 0:2] = torch.from_numpy(alts[true.numpy()]).float()
+    batch = SimpleNamespace(scenario_id=["synthetic-0-3"] * 2, track_id=[track] * 2,
+                            origin=torch.tensor(np.stack([origin, origin])), target=target,
+                            target_final_idx=torch.full((2,), T - 1))
 
     def model(batch):  # a head certain of each sample's true future
-        logits = torch.full((len(batch.sample_index), J + 2), -20.0)
-        logits[torch.arange(len(logits)), true[batch.sample_index]] = 20.0
+        logits = torch.full((2, J + 2), -20.0)
+        logits[torch.arange(2), true] = 20.0
         return SimpleNamespace(logits=logits, anchors=torch.tensor(anchors, dtype=torch.float32))
 
-    st, K = split_stats(SimpleNamespace(model=model), dataset, 2, loader_kw)
+    st, K = split_stats(SimpleNamespace(model=model), [batch])
     assert K == J + 2 and st["head_top1"] == 1.0 and st["ce"] < 1e-6
     # the Bayes ranking is the generator's own probabilities, one future per anchor
     p = fut.prob

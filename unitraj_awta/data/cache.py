@@ -38,7 +38,6 @@ from typing import Any, NamedTuple
 import numpy as np
 
 from unitraj_awta import atomic_io
-from unitraj_awta.atomic_io import tmp_suffix
 from unitraj_awta.data.cache_columns import COLUMNS, ZColumn, columns_spec, write_zcolumn
 from unitraj_awta.data.map_segments import MapSegments, gather_segments, map_to_agent_frame
 from unitraj_awta.data.samples import Sample, SampleConfig
@@ -181,7 +180,7 @@ def write_shard(out_dir: Path, index: int, samples: list[Sample], cfg: SampleCon
     """Write one shard atomically: a temporary directory renamed to `shard_XXXXX` when complete."""
     out_dir = Path(out_dir)
     final = out_dir / shard_name(index)
-    tmp = out_dir / f"{shard_name(index)}{tmp_suffix()}"
+    tmp = out_dir / f"{shard_name(index)}{atomic_io.tmp_suffix()}"
     if tmp.exists():
         shutil.rmtree(tmp)
     arrays = _pack(samples, cfg)
